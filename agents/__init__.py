@@ -1,0 +1,1 @@
+"""kan_policy.agents."""
