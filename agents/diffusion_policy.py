@@ -1,0 +1,123 @@
+"""The stateful diffusion policy: normalizer + denoiser + noise scheduler, in environment units."""
+
+from __future__ import annotations
+
+import torch
+from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
+from kan_policy.agents.normalizer import LinearNormalizer
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.modules.denoiser_factory import make_denoiser
+from torch import Tensor, nn
+
+OBSERVATION = "observation"
+ACTION = "action"
+
+
+class DiffusionPolicy(nn.Module):
+    """Diffusion Policy over action chunks (DP-C, KP-C, DP-T, KP-T and ablations by name).
+
+    The model maths live in the denoiser (``kan_policy.modules``); this wrapper owns what makes it
+    a policy: the normalizer fitted on the demonstrations, the noise schedule, the sampler and the
+    slicing of the executed actions ``a[To-1 : To-1+Ta]`` (Diffusion Policy's convention).
+
+    Args:
+        config: The policy's config; the denoiser is built from ``config.denoiser`` and
+            ``config.preset``.
+    """
+
+    def __init__(self, config: DiffusionPolicyConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.denoiser = make_denoiser(
+            config.denoiser,
+            action_dim=config.action_dim,
+            obs_dim=config.obs_dim,
+            n_obs_steps=config.n_obs_steps,
+            horizon=config.horizon,
+            preset=config.preset,
+            overrides=config.denoiser_overrides,
+        )
+        self.scheduler = DiffusionNoiseScheduler(num_train_timesteps=config.num_train_timesteps)
+        self.normalizer = LinearNormalizer()
+        self.generator: torch.Generator | None = None
+
+    def fit_normalizer(self, observation: Tensor, action: Tensor) -> None:
+        """Fit the min-max normalizer on demonstration frames.
+
+        Args:
+            observation: ``(N, Do)`` observations in env units.
+            action: ``(N, A)`` actions in env units.
+        """
+        self._check_last_dim("observation", observation, self.config.obs_dim)
+        self._check_last_dim("action", action, self.config.action_dim)
+        self.normalizer.fit({OBSERVATION: observation, ACTION: action})
+
+    def set_sampling_seed(self, seed: int | None) -> None:
+        """Seed the sampling noise (``None``: draw from the global RNG)."""
+        if seed is None:
+            self.generator = None
+            return
+        device = next(self.parameters()).device
+        self.generator = torch.Generator(device=device).manual_seed(int(seed))
+
+    @staticmethod
+    def _check_last_dim(name: str, x: Tensor, size: int) -> None:
+        if x.shape[-1] != size:
+            raise ValueError(f"{name} must have last dimension {size}, got shape {tuple(x.shape)}")
+
+    def denoise(self, noisy_action: Tensor, timestep: Tensor, nobs: Tensor) -> Tensor:
+        """Predict the noise of normalized action chunks.
+
+        Args:
+            noisy_action: ``(B, H, A)`` normalized noisy actions.
+            timestep: ``(B,)`` diffusion steps.
+            nobs: ``(B, To, Do)`` normalized observations.
+
+        Returns:
+            ``(B, H, A)`` predicted noise.
+        """
+        return self.denoiser(noisy_action, timestep, nobs)
+
+    @torch.no_grad()
+    def forward(self, obs_history: Tensor) -> tuple[Tensor, Tensor]:
+        """Sample an action chunk.
+
+        Args:
+            obs_history: ``(*B, To, Do)`` last To observations (oldest first), env units.
+
+        Returns:
+            ``(action_pred (*B, H, A), action_chunk (*B, Ta, A))`` in env units, where
+            ``action_chunk = action_pred[..., To-1 : To-1+Ta, :]`` is what gets executed.
+        """
+        cfg = self.config
+        if obs_history.shape[-2:] != (cfg.n_obs_steps, cfg.obs_dim):
+            raise ValueError(
+                f"obs_history must have shape (*B, {cfg.n_obs_steps}, {cfg.obs_dim}), got "
+                f"{tuple(obs_history.shape)}"
+            )
+        if not torch.isfinite(obs_history).all():
+            raise ValueError("obs_history contains NaN or inf")
+        if ACTION not in self.normalizer:
+            raise RuntimeError("the normalizer is not fitted: call fit_normalizer or load a state")
+        batch_shape = obs_history.shape[:-2]
+        nobs = self.normalizer.normalize(
+            OBSERVATION, obs_history.reshape(-1, *obs_history.shape[-2:])
+        )
+        nobs = nobs.to(next(self.parameters()).dtype)
+
+        def denoise_fn(sample: Tensor, t: Tensor) -> Tensor:
+            return self.denoiser(sample, t, nobs)
+
+        naction = self.scheduler.sample(
+            denoise_fn,
+            (nobs.shape[0], cfg.horizon, cfg.action_dim),
+            num_inference_steps=cfg.num_inference_steps,
+            sampler=cfg.sampler,
+            generator=self.generator,
+            device=nobs.device,
+            dtype=nobs.dtype,
+        )
+        action_pred = self.normalizer.unnormalize(ACTION, naction)
+        action_pred = action_pred.reshape(*batch_shape, cfg.horizon, cfg.action_dim)
+        start = cfg.n_obs_steps - 1
+        return action_pred, action_pred[..., start : start + cfg.n_action_steps, :]

@@ -1,0 +1,1 @@
+"""Evaluation: trajectory metrics, the paper protocol, runners and reports."""

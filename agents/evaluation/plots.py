@@ -1,0 +1,215 @@
+"""Report figures: agent paths coloured by local curvature (paper Fig. 1) and metric bar charts.
+
+Figures are drawn on ``matplotlib.figure.Figure`` objects (Agg canvas), never through pyplot, so
+they work headless and leave no global state behind.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from kan_policy.agents.evaluation.metrics import local_curvature
+from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
+from kan_policy.agents.evaluation.records import EpisodeRecord
+from matplotlib import colormaps
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+PUSHT_ARENA_EXTENT: tuple[float, float, float, float] = (0.0, 512.0, 0.0, 512.0)
+"""Push-T arena ``(x_min, x_max, y_min, y_max)`` in pixels."""
+
+GoalOutline = np.ndarray | Callable[[Axes], None]
+
+
+def _segment_curvature(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray]:
+    """Polyline segments ``(N-1, 2, 2)`` in the x-y plane and one curvature per segment."""
+    positions = record.positions
+    sigma = None if math.isnan(record.smoothing_sigma) else record.smoothing_sigma
+    curvature, _ = local_curvature(
+        positions, record.dt, speed_epsilon=record.speed_epsilon, smoothing_sigma=sigma
+    )
+    xy = positions[:, :2]
+    segments = np.stack([xy[:-1], xy[1:]], axis=1)
+    # Segment i joins samples i and i+1; colour it by interior sample i+1 (the last one repeats).
+    if curvature.size == 0:
+        return segments, np.full(len(segments), np.nan)
+    return segments, np.append(curvature, curvature[-1])[: len(segments)]
+
+
+def _colour_norm(values: list[np.ndarray]) -> LogNorm:
+    pooled = np.concatenate(values) if values else np.empty(0)
+    positive = pooled[np.isfinite(pooled) & (pooled > 0)]
+    if positive.size == 0:
+        return LogNorm(vmin=1e-6, vmax=1e-3, clip=True)
+    # 2nd-98th percentile: near-stationary samples would otherwise flatten the colour scale.
+    low, high = np.percentile(positive, [2, 98])
+    if not high > low:
+        low, high = low / 10, high * 10
+    return LogNorm(vmin=low, vmax=high, clip=True)
+
+
+def _draw_goal(ax: Axes, goal: GoalOutline | None) -> None:
+    if goal is None:
+        return
+    if callable(goal):
+        goal(ax)
+        return
+    outline = np.asarray(goal, dtype=np.float64)
+    if outline.ndim != 2 or outline.shape[1] != 2 or outline.shape[0] < 3:
+        raise ValueError(f"goal polygon must have shape (M, 2) with M >= 3, got {outline.shape}")
+    closed = np.vstack([outline, outline[:1]])
+    ax.plot(closed[:, 0], closed[:, 1], color="tab:green", lw=1.5, ls="--", label="goal")
+
+
+def plot_trajectories(
+    records_by_method: Mapping[str, Sequence[EpisodeRecord]],
+    path: str | Path,
+    background: np.ndarray | None = None,
+    max_episodes: int = 4,
+    *,
+    goal: GoalOutline | None = None,
+    extent: tuple[float, float, float, float] | None = None,
+    invert_y: bool = False,
+) -> Path:
+    """Draw agent paths, coloured by local curvature on a log scale, one panel per method.
+
+    In the spirit of the paper's Fig. 1. Curvature uses each record's ``speed_epsilon`` (and
+    smoothing); 3-D positions are projected on the x-y plane. The colour range is the 2nd-98th
+    percentile of all plotted curvatures (values outside are clipped); undefined values are grey.
+
+    Args:
+        records_by_method: Method name → records with positions (the first ``max_episodes`` are
+            drawn); two methods give the KP-vs-DP side-by-side view.
+        path: Output PNG file; parent folders are created.
+        background: Optional image ``(H, W, 3|4)`` spanning ``extent`` (e.g. a rendered arena).
+        max_episodes: Episodes drawn per method, >= 1.
+        goal: Optional goal outline: a polygon ``(M, 2)`` in position units, or a callable that
+            draws on a matplotlib ``Axes``.
+        extent: ``(x_min, x_max, y_min, y_max)``; default: the Push-T arena for ``"px"`` records,
+            otherwise the data bounds with a 5 % margin.
+        invert_y: Draw y downwards (image convention).
+
+    Returns:
+        The path written.
+    """
+    if not records_by_method:
+        raise ValueError("records_by_method must hold at least one method")
+    if isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1:
+        raise ValueError(f"max_episodes must be a positive int, got {max_episodes!r}")
+    drawn: dict[str, list[EpisodeRecord]] = {}
+    for method, records in records_by_method.items():
+        chosen = list(records)[:max_episodes]
+        if not chosen:
+            raise ValueError(f"method {method!r} has no records to draw")
+        for record in chosen:
+            if not isinstance(record, EpisodeRecord):
+                raise TypeError(f"records of {method!r} must be EpisodeRecord objects")
+            if record.positions is None:
+                raise ValueError(f"a record of {method!r} has no positions (load the JSON records)")
+        drawn[method] = chosen
+    units = {r.length_unit for records in drawn.values() for r in records}
+    if len(units) != 1:
+        raise ValueError(f"all records must share one length unit, got {sorted(units)}")
+    unit = units.pop()
+    lines = {m: [_segment_curvature(r) for r in records] for m, records in drawn.items()}
+    norm = _colour_norm([c for per_method in lines.values() for _, c in per_method])
+    if extent is None:
+        extent = PUSHT_ARENA_EXTENT if unit == "px" else _data_extent(drawn)
+
+    figure = Figure(figsize=(5.0 * len(drawn) + 1.0, 5.0), layout="constrained")
+    axes = figure.subplots(1, len(drawn), squeeze=False)[0]
+    colour_map = colormaps["viridis"].with_extremes(bad="lightgrey")
+    collection = None
+    for ax, (method, per_method) in zip(axes, lines.items(), strict=True):
+        if background is not None:
+            ax.imshow(background, extent=extent, origin="lower" if not invert_y else "upper")
+        _draw_goal(ax, goal)
+        for segments, curvature in per_method:
+            collection = LineCollection(segments, cmap=colour_map, norm=norm, linewidths=2.0)
+            collection.set_array(np.ma.masked_invalid(curvature))
+            ax.add_collection(collection)
+            ax.plot(*segments[0, 0], marker="o", color="black", ms=4)
+            ax.plot(*segments[-1, 1], marker="x", color="red", ms=6)
+        n_success = sum(r.success for r in drawn[method])
+        ax.set_title(f"{method}: {len(per_method)} episodes, {n_success} successful")
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(*(extent[3], extent[2]) if invert_y else (extent[2], extent[3]))
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"x ({unit})")
+        ax.set_ylabel(f"y ({unit})")
+    figure.colorbar(collection, ax=list(axes), label=f"local curvature (1/{unit}, log scale)")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    return path
+
+
+def _data_extent(drawn: Mapping[str, Sequence[EpisodeRecord]]) -> tuple[float, float, float, float]:
+    xy = np.concatenate([r.positions[:, :2] for records in drawn.values() for r in records])
+    low, high = xy.min(axis=0), xy.max(axis=0)
+    margin = 0.05 * max(float((high - low).max()), 1e-9)
+    return (low[0] - margin, high[0] + margin, low[1] - margin, high[1] + margin)
+
+
+def plot_metric_bars(
+    summary: Mapping[str | tuple[str, str], ProtocolResult],
+    path: str | Path,
+    metrics: Sequence[str] = ("execution_time", "curvature"),
+) -> Path:
+    """Bar charts (mean ± std over training seeds) of metrics per method, one panel per metric.
+
+    Args:
+        summary: Method name (or ``(task, variant)``, as returned by ``evaluate_protocol``) →
+            protocol result.
+        path: Output PNG file; parent folders are created.
+        metrics: Metric names (see ``protocol.METRICS``); default execution time and curvature.
+
+    Returns:
+        The path written.
+    """
+    if not summary:
+        raise ValueError("summary must hold at least one method")
+    if len(metrics) == 0:
+        raise ValueError("metrics must not be empty")
+    for metric in metrics:
+        if metric not in METRICS:
+            raise ValueError(f"metric must be one of {tuple(METRICS)}, got {metric!r}")
+    for key, result in summary.items():
+        if not isinstance(result, ProtocolResult):
+            raise TypeError(
+                f"summary[{key!r}] must be a ProtocolResult, got {type(result).__name__}"
+            )
+    labels = ["/".join(key) if isinstance(key, tuple) else str(key) for key in summary]
+    figure = Figure(
+        figsize=(1.0 + 0.9 * len(labels) * len(metrics) + 2.0, 4.0), layout="constrained"
+    )
+    axes = figure.subplots(1, len(metrics), squeeze=False)[0]
+    positions = np.arange(len(labels))
+    for ax, metric in zip(axes, metrics, strict=True):
+        stats = [result.metrics[metric] for result in summary.values()]
+        means = np.array([s.mean for s in stats])
+        stds = np.array([s.std for s in stats])
+        ax.bar(
+            positions,
+            np.nan_to_num(means),
+            yerr=np.nan_to_num(stds),
+            capsize=4,
+            color=[f"C{i}" for i in range(len(labels))],
+        )
+        for x, mean in zip(positions, means, strict=True):
+            if math.isnan(mean):
+                ax.text(x, 0, "n/a", ha="center", va="bottom")
+        units = {s.unit for s in stats}
+        spec = METRICS[metric]
+        ax.set_ylabel(f"{spec.label} ({', '.join(sorted(units))})")
+        ax.set_xticks(positions, labels, rotation=20)
+        ax.set_title(f"{spec.label} ({'higher' if spec.higher_is_better else 'lower'} is better)")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    return path

@@ -1,0 +1,211 @@
+"""Batched evaluation rollouts of a diffusion policy in TorchRL envs, one record per episode.
+
+Episodes run in rounds of ``num_envs`` envs stepped together (one batched policy call per
+chunk). Each env plays exactly one episode: TorchRL's ``rollout(break_when_all_done=True)``
+stops stepping an env once it is done (success terminates, the step cap truncates) and the
+first ``done`` marks the episode's end. The env factory owns seeding: env ``i`` of a round
+starting at ``first_seed`` must start from ``reset(seed=first_seed + i)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torchrl.envs import EnvBase
+from tqdm.auto import tqdm
+
+from kan_policy.agents.diffusion_actor import make_chunked_policy
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.evaluation.metrics import TrajectoryMetricSettings
+from kan_policy.agents.evaluation.records import EpisodeRecord, build_pusht_episode_record
+
+#: ``make_env(first_seed, num_envs, render) -> batched TorchRL env`` with an ``obs_history`` key.
+EnvFactory = Callable[[int, int, bool], EnvBase]
+
+
+@dataclass(frozen=True)
+class EpisodeLabels:
+    """Provenance written into every record (which checkpoint, which run, which task)."""
+
+    checkpoint_id: str = "live"
+    checkpoint_step: int = 0
+    training_seed: int = 0
+    variant: str = "policy"
+    task: str = "PushT"
+
+
+class InferenceTimer:
+    """Wall-clock time of every forward call of a module (forward pre/post hooks).
+
+    Args:
+        module: The module to time.
+    """
+
+    def __init__(self, module: nn.Module) -> None:
+        self.durations_ms: list[float] = []
+        self._start = 0.0
+        self._handles = [
+            module.register_forward_pre_hook(self._pre),
+            module.register_forward_hook(self._post),
+        ]
+
+    def _pre(self, module: nn.Module, args: tuple) -> None:
+        self._start = time.perf_counter()
+
+    def _post(self, module: nn.Module, args: tuple, output: object) -> None:
+        self.durations_ms.append((time.perf_counter() - self._start) * 1e3)
+
+    def mean_ms(self) -> float:
+        """Mean call duration so far, ms (NaN before the first call)."""
+        return float(np.mean(self.durations_ms)) if self.durations_ms else float("nan")
+
+    def remove(self) -> None:
+        """Detach the hooks."""
+        for handle in self._handles:
+            handle.remove()
+
+
+def _first_done_index(done: torch.Tensor) -> np.ndarray:
+    """Index of the first ``True`` along time for each env ``(n, T) -> (n,)`` (T-1 if none)."""
+    done = done.cpu().numpy()
+    last = done.shape[1] - 1
+    return np.where(done.any(axis=1), done.argmax(axis=1), last)
+
+
+def evaluate_policy(
+    policy: DiffusionPolicy,
+    make_env: EnvFactory,
+    *,
+    start_seed: int,
+    episodes: int,
+    num_envs: int,
+    max_steps: int,
+    dt: float,
+    settings: TrajectoryMetricSettings,
+    labels: EpisodeLabels | None = None,
+    sampling_seed: int | None = 0,
+    skip_seeds: Sequence[int] = (),
+    on_round: Callable[[list[EpisodeRecord]], None] | None = None,
+    video_episodes: int = 0,
+    progress: bool = True,
+) -> tuple[list[EpisodeRecord], dict[int, np.ndarray]]:
+    """Roll out ``episodes`` episodes with seeds ``start_seed, start_seed + 1, ...``.
+
+    Args:
+        policy: The policy (evaluated in ``eval`` mode, chunks executed open loop).
+        make_env: Factory of batched envs (see :data:`EnvFactory`).
+        start_seed: Seed of the first episode (Push-T test: 100000).
+        episodes: Number of episodes.
+        num_envs: Envs per round (the policy's batch size).
+        max_steps: Step cap of an episode (Push-T: 300).
+        dt: Control period in seconds (Push-T: 0.1).
+        settings: Units and parameters of the smoothness metrics.
+        labels: Provenance of the records.
+        sampling_seed: Seed of the policy's sampling noise (``None``: global RNG).
+        skip_seeds: Seeds already evaluated (an interrupted evaluation resumes without them).
+        on_round: Called with the records of each finished round (e.g. to save them at once).
+        video_episodes: Render and return the frames of the first N episodes.
+        progress: Show a progress bar with the running success rate.
+
+    Returns:
+        ``(records sorted by seed, {seed: frames (T, H, W, 3) uint8})``.
+    """
+    if episodes < 1 or num_envs < 1 or max_steps < 1:
+        raise ValueError(
+            f"episodes, num_envs and max_steps must be >= 1, got {episodes}, {num_envs}, "
+            f"{max_steps}"
+        )
+    labels = labels or EpisodeLabels()
+    skip = set(skip_seeds)
+    seeds = [s for s in range(start_seed, start_seed + episodes) if s not in skip]
+    records: list[EpisodeRecord] = []
+    videos: dict[int, np.ndarray] = {}
+    video_seeds = set(range(start_seed, start_seed + video_episodes))
+    policy.eval()
+    policy.set_sampling_seed(sampling_seed)
+    timer = InferenceTimer(policy)
+    bar = tqdm(total=len(seeds), desc="eval", disable=not progress, leave=False)
+    try:
+        for round_seeds in _contiguous_rounds(seeds, num_envs):
+            render = bool(video_seeds.intersection(round_seeds))
+            env = make_env(round_seeds[0], len(round_seeds), render)
+            try:
+                with torch.no_grad():
+                    rollout = env.rollout(
+                        max_steps,
+                        make_chunked_policy(policy),
+                        break_when_any_done=False,
+                        break_when_all_done=True,
+                    )
+            finally:
+                env.close()
+            round_records = _round_records(
+                rollout, round_seeds, dt=dt, settings=settings, labels=labels, timer=timer
+            )
+            if render:
+                ends = _first_done_index(rollout["next", "done"].squeeze(-1))
+                for i, seed in enumerate(round_seeds):
+                    if seed in video_seeds:
+                        videos[seed] = rollout["pixels"][i, : ends[i] + 1].cpu().numpy()
+            records.extend(round_records)
+            if on_round is not None:
+                on_round(round_records)
+            bar.update(len(round_records))
+            bar.set_postfix(success=f"{np.mean([r.success for r in records]):.2f}")
+    finally:
+        bar.close()
+        timer.remove()
+    return sorted(records, key=lambda r: r.seed), videos
+
+
+def _contiguous_rounds(seeds: Sequence[int], size: int) -> list[list[int]]:
+    """Split sorted seeds into runs of consecutive seeds of at most ``size``."""
+    rounds: list[list[int]] = []
+    for seed in sorted(seeds):
+        if rounds and len(rounds[-1]) < size and rounds[-1][-1] == seed - 1:
+            rounds[-1].append(seed)
+        else:
+            rounds.append([seed])
+    return rounds
+
+
+def _round_records(
+    rollout,
+    seeds: Sequence[int],
+    *,
+    dt: float,
+    settings: TrajectoryMetricSettings,
+    labels: EpisodeLabels,
+    timer: InferenceTimer,
+) -> list[EpisodeRecord]:
+    done = rollout["next", "done"].squeeze(-1)
+    ends = _first_done_index(done)
+    start_pos = rollout["agent_pos"][:, 0].cpu().numpy()
+    next_pos = rollout["next", "agent_pos"].cpu().numpy()
+    coverage = rollout["next", "coverage"].cpu().numpy()
+    records = []
+    for i, seed in enumerate(seeds):
+        end = int(ends[i])
+        positions = np.concatenate([start_pos[i : i + 1], next_pos[i, : end + 1]], axis=0)
+        records.append(
+            build_pusht_episode_record(
+                coverage=coverage[i, : end + 1],
+                settings=settings,
+                positions=positions,
+                dt=dt,
+                steps=end + 1,
+                seed=seed,
+                inference_latency_ms=timer.mean_ms(),
+                checkpoint_id=labels.checkpoint_id,
+                checkpoint_step=labels.checkpoint_step,
+                training_seed=labels.training_seed,
+                variant=labels.variant,
+                task=labels.task,
+            )
+        )
+    return records

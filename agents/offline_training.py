@@ -1,0 +1,375 @@
+"""Offline training of diffusion policies with ``torchrl.trainers.Trainer``.
+
+TorchRL's ``Trainer`` is built around a data collector. Offline, a stand-in collector
+(:class:`OfflineTicker`) yields one empty frame per optimisation step, so the trainer's frame
+counter *is* the step counter (logging, checkpoint and evaluation intervals are in steps), and
+hooks do the rest: :class:`WindowBatchHook` samples demonstration windows, an
+``LRSchedulerHook`` steps a warm-up + cosine schedule, :class:`EMAHook` keeps Diffusion Policy's
+EMA, :class:`EvaluationHook` evaluates the EMA policy and writes policy snapshots, and
+``torchrl.checkpoint`` checkpoints everything needed to resume (never the dataset).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.ema import EMAModel
+from kan_policy.agents.policy_checkpoint import save_policy_snapshot
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+from torchrl.checkpoint import Checkpoint, CheckpointRotation
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.record.loggers import Logger
+from torchrl.trainers import LRSchedulerHook, Trainer, TrainerHookBase
+from torchrl.trainers.trainers import DefaultOptimizationStepper
+
+EvaluateFn = Callable[[DiffusionPolicy], Mapping[str, float]]
+
+
+class OfflineTicker:
+    """Stand-in collector: an endless stream of empty one-frame batches (one per optim step)."""
+
+    init_random_frames = 0
+
+    def __iter__(self):
+        while True:
+            yield TensorDict(batch_size=[1])
+
+    def shutdown(self) -> None:
+        """Nothing to release."""
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """Seeding is done by the samplers' generators."""
+        return seed
+
+    def state_dict(self) -> dict[str, Any]:
+        """Stateless."""
+        return {}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """Stateless."""
+
+    def update_policy_weights_(self, *args: Any, **kwargs: Any) -> None:
+        """No remote policy to update (called by ``Trainer.load_from_file``)."""
+
+
+class WindowBatchHook(TrainerHookBase):
+    """``process_optim_batch``: replace the empty batch by ``[B, H]`` demonstration windows.
+
+    The hook owns the sampling generator, so checkpoints restore the exact window stream.
+
+    Args:
+        buffer: Replay buffer whose ``sample()`` returns ``[B, H]`` windows.
+        generator: The buffer's generator (passed to it as ``generator=``).
+        device: Device the batch is moved to.
+    """
+
+    def __init__(
+        self,
+        buffer: TensorDictReplayBuffer,
+        generator: torch.Generator,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        self.buffer = buffer
+        self.generator = generator
+        self.device = torch.device(device)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        return self.buffer.sample().to(self.device)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "generator": self.generator.get_state(),
+            "sampler": self.buffer.sampler.state_dict(),
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.generator.set_state(state_dict["generator"])
+        self.buffer.sampler.load_state_dict(state_dict["sampler"])
+
+    def register(self, trainer: Trainer, name: str = "window_sampler") -> None:
+        trainer.register_op("process_optim_batch", self)
+        trainer.register_module(name, self)
+
+
+class GeneratorHook(TrainerHookBase):
+    """Checkpoints a ``torch.Generator`` (e.g. the loss's timestep and noise stream)."""
+
+    def __init__(self, generator: torch.Generator) -> None:
+        self.generator = generator
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"generator": self.generator.get_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.generator.set_state(state_dict["generator"])
+
+    def register(self, trainer: Trainer, name: str = "loss_generator") -> None:
+        trainer.register_module(name, self)
+
+
+class EMAHook(TrainerHookBase):
+    """``post_optim``: fold the trained weights into Diffusion Policy's EMA copy.
+
+    Args:
+        policy: The policy being trained.
+        ema: Its :class:`~kan_policy.agents.ema.EMAModel`.
+    """
+
+    def __init__(self, policy: nn.Module, ema: EMAModel) -> None:
+        self.policy = policy
+        self.ema = ema
+
+    def __call__(self) -> None:
+        self.ema.update(self.policy)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.ema.state_dict()
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.ema.load_state_dict(state_dict)
+
+    def register(self, trainer: Trainer, name: str = "ema") -> None:
+        trainer.register_op("post_optim", self)
+        trainer.register_module(name, self)
+
+
+class ThroughputLogHook(TrainerHookBase):
+    """``post_optim_log``: loss and samples/s for the progress bar and the logger."""
+
+    def __init__(self, batch_size: int) -> None:
+        self.batch_size = batch_size
+        self._last_time: float | None = None
+        self._rate = 0.0
+
+    def __call__(self, batch: TensorDictBase) -> dict[str, Any]:
+        now = time.perf_counter()
+        if self._last_time is not None:
+            rate = self.batch_size / max(now - self._last_time, 1e-9)
+            self._rate = rate if self._rate == 0 else 0.9 * self._rate + 0.1 * rate
+        self._last_time = now
+        return {"train/samples_per_s": self._rate, "log_pbar": True}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        pass
+
+    def register(self, trainer: Trainer, name: str = "throughput") -> None:
+        trainer.register_op("post_optim_log", self)
+
+
+class EvaluationHook(TrainerHookBase):
+    """``post_steps``: every ``interval`` steps (and at the end) snapshot and evaluate the EMA policy.
+
+    Snapshots go to ``snapshot_dir/step_{step:07d}.ckpt`` (plus ``last.ckpt``) so the paper's
+    protocol can select checkpoints later; the evaluation results are stored in their metadata
+    and logged under ``eval/``.
+
+    Args:
+        trainer: The trainer (read for the step count and the logger).
+        ema: The EMA copy to evaluate and save.
+        snapshot_dir: Where snapshots are written.
+        interval: Steps between evaluations (``0``: only at the end).
+        total_steps: Final step (always evaluated).
+        evaluate: ``evaluate(policy) -> {metric: value}``, or ``None`` to only save snapshots.
+        info: Provenance stored in every snapshot (e.g. training seed).
+    """
+
+    def __init__(
+        self,
+        trainer: Trainer,
+        ema: EMAModel,
+        snapshot_dir: str | Path,
+        *,
+        interval: int,
+        total_steps: int,
+        evaluate: EvaluateFn | None = None,
+        info: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.trainer = trainer
+        self.ema = ema
+        self.snapshot_dir = Path(snapshot_dir)
+        self.interval = interval
+        self.total_steps = total_steps
+        self.evaluate = evaluate
+        self.info = dict(info or {})
+        self.last_results: dict[str, float] = {}
+
+    def __call__(self) -> None:
+        step = self.trainer.collected_frames
+        due = step == self.total_steps or (self.interval > 0 and step % self.interval == 0)
+        if not due:
+            return
+        policy = self.ema.module
+        results: dict[str, float] = {}
+        if self.evaluate is not None:
+            was_training = policy.training
+            policy.eval()
+            results = {key: float(value) for key, value in self.evaluate(policy).items()}
+            policy.train(was_training)
+            for key, value in results.items():
+                if self.trainer.logger is not None:
+                    self.trainer.logger.log_scalar(f"eval/{key}", value, step=step)
+                if self.trainer.progress_bar:
+                    self.trainer._pbar_str[f"eval/{key}"] = value
+        self.last_results = results
+        info = {**self.info, "step": step, "eval": results}
+        self.snapshot_dir.mkdir(parents=True, exist_ok=True)
+        save_policy_snapshot(policy, self.snapshot_dir / f"step_{step:07d}.ckpt", info=info)
+        save_policy_snapshot(policy, self.snapshot_dir / "last.ckpt", info=info)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        pass
+
+    def register(self, trainer: Trainer, name: str = "evaluation") -> None:
+        trainer.register_op("post_steps", self)
+
+
+def make_optimizer(
+    policy: DiffusionPolicy,
+    *,
+    lr: float,
+    betas: tuple[float, float],
+    weight_decay: float,
+) -> torch.optim.AdamW:
+    """AdamW as Diffusion Policy: the denoiser's own groups if it defines them, else one group.
+
+    Transformers split decay / no-decay parameters (``optim_groups``); rational coefficients of
+    Group-KAN heads are in the no-decay group, never dropped.
+    """
+    groups_fn = getattr(policy.denoiser, "optim_groups", None)
+    groups = groups_fn(weight_decay) if callable(groups_fn) else None
+    if groups is None:
+        groups = [{"params": [p for p in policy.parameters() if p.requires_grad]}]
+    grouped = {id(p) for group in groups for p in group["params"]}
+    missing = [n for n, p in policy.named_parameters() if p.requires_grad and id(p) not in grouped]
+    if missing:
+        raise RuntimeError(f"parameters missing from the optimizer groups: {missing[:5]}")
+    return torch.optim.AdamW(groups, lr=lr, betas=betas, weight_decay=weight_decay)
+
+
+def make_warmup_cosine_schedule(
+    optimizer: torch.optim.Optimizer, *, warmup_steps: int, total_steps: int
+) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up from 0 then cosine decay to 0 at ``total_steps`` (diffusers' ``cosine``)."""
+    if warmup_steps < 0 or total_steps < 1:
+        raise ValueError(
+            f"need warmup_steps >= 0 and total_steps >= 1, got {warmup_steps}, {total_steps}"
+        )
+
+    def factor(step: int) -> float:
+        if step < warmup_steps:
+            return step / max(1, warmup_steps)
+        progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
+        return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def make_offline_trainer(
+    *,
+    loss_module: nn.Module,
+    policy: DiffusionPolicy,
+    optimizer: torch.optim.Optimizer,
+    buffer: TensorDictReplayBuffer,
+    sample_generator: torch.Generator,
+    loss_generator: torch.Generator,
+    total_steps: int,
+    warmup_steps: int,
+    ema: EMAModel,
+    checkpoint_dir: str | Path | None,
+    checkpoint_interval: int,
+    snapshot_dir: str | Path | None,
+    eval_interval: int,
+    evaluate: EvaluateFn | None = None,
+    logger: Logger | None = None,
+    log_interval: int = 100,
+    clip_norm: float | None = 1.0,
+    progress_bar: bool = True,
+    device: torch.device | str = "cpu",
+    batch_size: int,
+    checkpoint_metadata: Mapping[str, Any] | None = None,
+) -> Trainer:
+    """Assemble the offline ``Trainer`` with its hooks.
+
+    Args:
+        loss_module: The diffusion loss (possibly wrapped in DDP).
+        policy: The trained policy (unwrapped), tracked by the EMA.
+        optimizer: Optimizer over the loss's parameters.
+        buffer: Window replay buffer (not checkpointed; only its generator is).
+        sample_generator: The buffer's generator.
+        loss_generator: The loss's timestep/noise generator.
+        total_steps: Optimisation steps.
+        warmup_steps: Linear warm-up steps of the cosine schedule.
+        ema: EMA of ``policy``.
+        checkpoint_dir: Resume checkpoints (``None``: none, e.g. on non-zero DDP ranks).
+        checkpoint_interval: Steps between resume checkpoints.
+        snapshot_dir: Policy snapshots for evaluation (``None``: none).
+        eval_interval: Steps between evaluations/snapshots (``0``: only at the end).
+        evaluate: Evaluation callback run on the EMA policy.
+        logger: TorchRL logger (``None`` disables logging).
+        log_interval: Steps between logged training scalars.
+        clip_norm: Gradient-norm clip (``None``: no clipping).
+        progress_bar: Show a tqdm bar with loss and samples/s.
+        device: Training device.
+        batch_size: Windows per step (for samples/s).
+        checkpoint_metadata: JSON metadata stored in each resume checkpoint's manifest.
+
+    Returns:
+        A trainer; call ``train()`` (inside ``trainer.stop_on_signal()`` for clean Ctrl-C).
+    """
+    rotation = None
+    checkpoint = None
+    if checkpoint_dir is not None:
+        checkpoint = Checkpoint(format="directory")
+        rotation = CheckpointRotation(checkpoint_dir, keep_last=2)
+    metadata = dict(checkpoint_metadata or {})
+    trainer = Trainer(
+        collector=OfflineTicker(),
+        total_frames=total_steps,
+        frame_skip=1,
+        optim_steps_per_batch=1,
+        loss_module=loss_module,
+        optimizer=optimizer,
+        optimization_stepper=DefaultOptimizationStepper(),
+        logger=logger,
+        clip_grad_norm=clip_norm is not None,
+        clip_norm=clip_norm,
+        progress_bar=progress_bar,
+        save_trainer_interval=checkpoint_interval - 1,
+        log_interval=max(log_interval - 1, 0),
+        checkpoint=checkpoint,
+        checkpoint_rotation=rotation,
+        checkpoint_metadata=(lambda _trainer: metadata) if rotation is not None else None,
+    )
+    WindowBatchHook(buffer, sample_generator, device).register(trainer)
+    GeneratorHook(loss_generator).register(trainer)
+    lr_hook = LRSchedulerHook(
+        make_warmup_cosine_schedule(optimizer, warmup_steps=warmup_steps, total_steps=total_steps),
+        interval="optim",
+    )
+    lr_hook.register(trainer)
+    EMAHook(policy, ema).register(trainer)
+    ThroughputLogHook(batch_size).register(trainer)
+    if snapshot_dir is not None:
+        EvaluationHook(
+            trainer,
+            ema,
+            snapshot_dir,
+            interval=eval_interval,
+            total_steps=total_steps,
+            evaluate=evaluate,
+            info=metadata,
+        ).register(trainer)
+    return trainer

@@ -1,0 +1,104 @@
+"""Self-contained policy snapshots for evaluation (weights + normalizer + config), via TorchRL.
+
+A snapshot is a ``torchrl.checkpoint.Checkpoint`` archive (one ZIP file, written atomically,
+tensors stored as TensorDict memmaps and read without unpickling) holding one component,
+``policy`` (the state dict of a :class:`DiffusionPolicy`, normalizer included), and manifest
+metadata ``kan_policy`` with the policy config and provenance (step, training seed, env id).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from torchrl.checkpoint import Checkpoint, CheckpointError
+
+SNAPSHOT_FORMAT_VERSION = 1
+_METADATA_KEY = "kan_policy"
+
+
+def save_policy_snapshot(
+    policy: DiffusionPolicy, path: str | Path, *, info: Mapping[str, Any] | None = None
+) -> Path:
+    """Write ``policy`` (use the EMA copy for evaluation) as a self-contained snapshot.
+
+    Args:
+        policy: The policy to save; its config is stored in the manifest.
+        path: Destination file (conventionally ``*.ckpt``); replaced atomically if present.
+        info: Extra JSON-compatible provenance (e.g. ``{"step": 5000, "train_seed": 0}``).
+
+    Returns:
+        The written path.
+    """
+    metadata = {
+        _METADATA_KEY: {
+            "format_version": SNAPSHOT_FORMAT_VERSION,
+            "policy_config": policy.config.to_dict(),
+            "info": dict(info or {}),
+        }
+    }
+    path = Path(path)
+    return Checkpoint(format="archive", policy=policy).save(path, metadata=metadata)
+
+
+def read_snapshot_metadata(path: str | Path) -> dict[str, Any]:
+    """Read a snapshot's ``kan_policy`` metadata without loading tensors.
+
+    Raises:
+        FileNotFoundError: If ``path`` does not exist.
+        ValueError: If ``path`` is not a kan-policy snapshot or its manifest is corrupt.
+    """
+    try:
+        manifest = Checkpoint.manifest(path)
+    except CheckpointError as error:
+        raise ValueError(f"{path} is not a readable kan-policy policy snapshot: {error}") from error
+    metadata = manifest.get("metadata", {}).get(_METADATA_KEY)
+    if not isinstance(metadata, dict) or "policy_config" not in metadata:
+        raise ValueError(f"{path} is a TorchRL checkpoint but not a kan-policy policy snapshot")
+    if metadata.get("format_version") != SNAPSHOT_FORMAT_VERSION:
+        raise ValueError(
+            f"{path} has snapshot format {metadata.get('format_version')!r}; this version reads "
+            f"{SNAPSHOT_FORMAT_VERSION}"
+        )
+    return metadata
+
+
+def load_policy_snapshot(
+    path: str | Path,
+    *,
+    expected_env_id: str | None = None,
+    expected_denoiser: str | None = None,
+    map_location: str | torch.device | None = None,
+) -> tuple[DiffusionPolicy, dict[str, Any]]:
+    """Rebuild a policy from a snapshot.
+
+    Args:
+        path: A file written by :func:`save_policy_snapshot`.
+        expected_env_id: If given, the snapshot must have been trained for this env.
+        expected_denoiser: If given, the snapshot must hold this variant (e.g. ``"kp_c"``).
+        map_location: Device for the tensors.
+
+    Returns:
+        ``(policy in eval mode, metadata)``.
+
+    Raises:
+        ValueError: Wrong file, another env or variant, or a corrupted payload.
+    """
+    metadata = read_snapshot_metadata(path)
+    config = DiffusionPolicyConfig.from_dict(metadata["policy_config"])
+    if expected_env_id is not None and config.env_id != expected_env_id:
+        raise ValueError(f"{path} was trained for env {config.env_id!r}, not {expected_env_id!r}")
+    if expected_denoiser is not None and config.denoiser != expected_denoiser:
+        raise ValueError(f"{path} holds variant {config.denoiser!r}, not {expected_denoiser!r}")
+    policy = DiffusionPolicy(config)
+    try:
+        Checkpoint(policy=policy).load(path, map_location=map_location)
+    except (CheckpointError, RuntimeError, KeyError, OSError) as error:
+        raise ValueError(f"could not load the weights of {path}: {error}") from error
+    if map_location is not None:
+        policy.to(map_location)
+    return policy.eval(), metadata

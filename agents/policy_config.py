@@ -1,0 +1,81 @@
+"""Typed, validated configuration of a diffusion policy (what a checkpoint needs to rebuild it)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+SAMPLERS = ("ddim", "ddpm")
+
+
+@dataclass(frozen=True)
+class DiffusionPolicyConfig:
+    """Everything that defines a diffusion policy's computation, independent of training.
+
+    Args:
+        denoiser: Variant name, one of ``kan_policy.modules.DENOISERS`` (``dp_c``, ``kp_c``, ``dp_t``,
+            ``kp_t``, ``dp_c_groupkan``, ``dp_t_kanlinear``).
+        preset: Size preset of the denoiser, ``"cpu"`` or ``"paper"``.
+        obs_dim: Observation size Do of one frame.
+        action_dim: Action size A.
+        horizon: Predicted chunk length H (steps at the control rate).
+        n_obs_steps: Observation history To fed to the denoiser.
+        n_action_steps: Executed actions Ta per prediction: ``a[To-1 : To-1+Ta]``.
+        num_train_timesteps: Diffusion steps of the training schedule (Diffusion Policy: 100).
+        num_inference_steps: Denoising steps at inference (DDIM: 10-16 is enough).
+        sampler: ``"ddim"`` (deterministic given the initial noise) or ``"ddpm"``.
+        denoiser_overrides: Field overrides of the preset (e.g. ``{"down_dims": [32, 64, 128]}``).
+        env_id: Environment the policy was trained for (checked when evaluating a checkpoint).
+    """
+
+    denoiser: str
+    obs_dim: int
+    action_dim: int
+    preset: str = "cpu"
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 8
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    sampler: str = "ddim"
+    denoiser_overrides: Mapping[str, Any] = field(default_factory=dict)
+    env_id: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("obs_dim", "action_dim", "horizon", "n_obs_steps", "n_action_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.n_obs_steps > self.horizon:
+            raise ValueError(
+                f"n_obs_steps ({self.n_obs_steps}) must be <= horizon ({self.horizon})"
+            )
+        max_action_steps = self.horizon - self.n_obs_steps + 1
+        if self.n_action_steps > max_action_steps:
+            raise ValueError(
+                f"n_action_steps ({self.n_action_steps}) must be <= horizon - n_obs_steps + 1 "
+                f"= {max_action_steps}"
+            )
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(
+                f"num_inference_steps must be in [1, num_train_timesteps={self.num_train_timesteps}],"
+                f" got {self.num_inference_steps}"
+            )
+        object.__setattr__(self, "denoiser_overrides", dict(self.denoiser_overrides))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-compatible representation (stored in checkpoints)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> DiffusionPolicyConfig:
+        """Inverse of :meth:`to_dict`; unknown keys are an error."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown policy config keys {unknown}; valid keys: {sorted(known)}")
+        return cls(**data)

@@ -1,0 +1,331 @@
+"""A scripted Push-T expert that plans pushes with look-ahead rollouts in a copy of the physics."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import shapely
+
+from kan_policy.envs.pusht import (
+    AGENT_RADIUS,
+    GOAL_POSE,
+    TEE_OUTLINE,
+    WALL_RADIUS,
+    PushTEnv,
+    tee_to_world,
+)
+
+# The block rotates about its centre of gravity (block-local px), as DP sets it.
+_COG_LOCAL = np.array([0.0, 45.0])
+# Agent centres stay this far inside the walls (wall line 5/506 + wall radius + agent radius).
+_LOW = 5.0 + WALL_RADIUS + AGENT_RADIUS + 1.0
+_HIGH = 506.0 - WALL_RADIUS - AGENT_RADIUS - 1.0
+_TEE = shapely.Polygon(TEE_OUTLINE)
+# Near the goal, 1 px of offset costs ~2.7% coverage and 1 degree ~2.0%, so 1 rad ~ 110 px.
+_ANGLE_WEIGHT = 110.0
+
+
+@dataclass(frozen=True)
+class _Push:
+    """A candidate push: start point, direction and length, all in world px."""
+
+    start: np.ndarray  # (2,) agent position where the push starts
+    direction: np.ndarray  # (2,) unit vector
+    length: float
+    peak_speed: float  # px per control step
+    needs_approach: bool
+
+
+class PushTExpert:
+    """Scripted Push-T expert: look-ahead push selection, minimum-jerk motion, human-like variety.
+
+    How it works. The expert repeats a *decide, move, push* cycle until the block covers the goal:
+
+    1. **Decide.** It samples ``n_candidates`` pushes. A push is a start point just outside the
+       T (a point on a random edge, offset along the edge's outward normal), a direction (the
+       inward normal turned by up to ±35°) and a length that shrinks with the remaining pose
+       error. When the agent already touches the block, "continue from here" pushes are sampled
+       too. Each candidate is rolled out in a private copy of the physics (a second `PushTEnv`
+       restored with `set_state`, block at its true pose, agent resting at the start point),
+       exactly as it would be executed. The score is the block's remaining pose error,
+       ``|centre-of-gravity offset| (px) + 50 px/rad * |angle error|``, plus a small cost per
+       step the push and its approach take; a rollout that reaches success wins outright.
+       Among candidates within a small margin of the best one, it picks at random, so
+       episodes differ in which side and which edge the T is pushed from (multimodal data).
+    2. **Move.** To reach a start point that needs an approach, it plans a path around the T:
+       straight if that segment keeps clear of the T, otherwise along the T's outline inflated
+       by the agent radius, going around the shorter way (the longer way with some probability
+       when both are similar), shortcut where clear and corner-smoothed. The path is timed with
+       a minimum-jerk profile (bell-shaped speed, zero speed at both ends) and followed with a
+       little low-pass (Ornstein-Uhlenbeck) noise that fades to zero at both ends. It then
+       pauses one or two steps, as people do before a push.
+    3. **Push.** The push is a straight minimum-jerk stroke. Strokes get shorter and slower as
+       the error shrinks, which gives the final ~1-3 px / ~1-2 degree alignment that
+       coverage > 0.95 needs.
+
+    Per-episode randomness (seeded by ``seed``): movement speed (±25%), pauses, candidate
+    sampling, near-tie choices and the path noise. No white noise is ever added per step.
+
+    The expert reads the privileged simulator state (``env.unwrapped.get_state()``), so it works
+    for both observation types (``KP/PushT-v0`` and ``KP/PushTKeypoints-v0``).
+
+    Args:
+        seed: Seed of the expert's random generator (None: fresh entropy).
+        n_candidates: Pushes scored per decision.
+        tie_margin: Candidates within this score margin (px) of the best are equally likely.
+
+    Example:
+        >>> env = gym.make("KP/PushT-v0")
+        >>> obs, _ = env.reset(seed=0)
+        >>> expert = PushTExpert(seed=0)
+        >>> expert.reset(env)
+        >>> action = expert.act(obs, env)  # (2,) float32 target position in px
+    """
+
+    VERSION = "1"
+
+    def __init__(self, seed: int | None = None, *, n_candidates: int = 32, tie_margin: float = 1.5):
+        if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:
+            raise ValueError(f"n_candidates must be an int >= 1, got {n_candidates!r}")
+        if not (isinstance(tie_margin, int | float) and tie_margin >= 0):
+            raise ValueError(f"tie_margin must be a float >= 0, got {tie_margin!r}")
+        self.n_candidates = n_candidates
+        self.tie_margin = float(tie_margin)
+        self._rng = np.random.default_rng(seed)
+        self._planner = PushTEnv(obs_type="state")
+        self._planner.reset(seed=0)
+        self._queue: list[np.ndarray] = []
+        self._speed = 1.0
+
+    # --- public API ---------------------------------------------------------------------------
+    def reset(self, env: gym.Env) -> None:
+        """Start a new episode (``env`` has just been reset); draws this episode's speed."""
+        del env  # the state is read on every decision
+        self._queue = []
+        self._speed = float(self._rng.uniform(0.8, 1.25))
+
+    def act(self, obs: np.ndarray, env: gym.Env) -> np.ndarray:
+        """Next target position.
+
+        Args:
+            obs: The env's observation (unused: the expert reads the privileged state).
+            env: The env being controlled (any wrapper around `PushTEnv`).
+
+        Returns:
+            ``(2,)`` float32 target agent position in px.
+        """
+        del obs
+        if not self._queue:
+            self._decide(env.unwrapped.get_state())
+        return self._queue.pop(0).astype(np.float32)
+
+    # --- deciding -----------------------------------------------------------------------------
+    def _decide(self, sim_state: np.ndarray) -> None:
+        agent, block = sim_state[:2], sim_state[4:7]
+        error = _pose_error(block)
+        plans = []
+        for push in self._sample_pushes(agent, block, error):
+            targets = _stroke(push)
+            if push.needs_approach:
+                targets = self._approach(agent, push.start, block) + targets
+            plans.append((self._score(targets, sim_state, error), len(plans), targets))
+        plans.sort(key=lambda p: p[:2])
+        best = plans[0][0]
+        margin = self.tie_margin * min(1.0, error / 20.0)
+        tied = [p for p in plans if p[0] <= best + margin]
+        self._queue = list(tied[int(self._rng.integers(len(tied)))][2])
+
+    def _sample_pushes(self, agent: np.ndarray, block: np.ndarray, error: float) -> list[_Push]:
+        rng = self._rng
+        scale = float(np.clip(error, 2.0, 90.0))
+        fine = error < 12.0
+        pushes = []
+        local_agent = _world_to_local(agent, block)
+        gap = _TEE.distance(shapely.Point(local_agent))
+        touching = gap < AGENT_RADIUS + 6.0
+        n_here = self.n_candidates // 2 if touching else 0
+        for i in range(self.n_candidates):
+            if i < n_here:
+                nearest = _nearest_outline_point(local_agent)
+                inward = _local_dir_to_world(nearest - local_agent, block)
+                inward /= max(np.linalg.norm(inward), 1e-9)
+                start = agent.copy()
+                direction = _rotate(inward, math.radians(rng.uniform(-40, 40)))
+                needs_approach = False
+                extra = max(0.0, gap - AGENT_RADIUS)
+            else:
+                point, normal = _sample_outline_point(rng)
+                offset = AGENT_RADIUS + 4.0
+                start = tee_to_world((point + normal * offset)[None], block[:2], block[2])[0]
+                if not (_LOW < start[0] < _HIGH and _LOW < start[1] < _HIGH):
+                    continue
+                inward = -_local_dir_to_world(normal, block)
+                direction = _rotate(inward, math.radians(rng.uniform(-35, 35)))
+                needs_approach = float(np.linalg.norm(start - agent)) > 3.0
+                extra = 4.0
+            length = extra + scale * float(rng.uniform(0.2, 1.3))
+            peak = self._speed * (3.0 + 9.0 * min(1.0, error / 40.0)) * (0.8 if fine else 1.0)
+            pushes.append(_Push(start, direction, length, peak, needs_approach))
+        return pushes
+
+    def _score(self, targets: list[np.ndarray], sim_state: np.ndarray, error: float) -> float:
+        """Pose error after executing ``targets`` in the planner, plus a cost per step."""
+        planner = self._planner
+        planner.set_state(sim_state)
+        for k, target in enumerate(targets):
+            _, _, terminated, _, info = planner.step(target)
+            if terminated:
+                return -1000.0 + k
+        step_cost = 0.3 * min(1.0, error / 50.0)
+        return _pose_error(info["block_pose"]) + step_cost * len(targets)
+
+    # --- moving -------------------------------------------------------------------------------
+    def _approach(
+        self,
+        agent: np.ndarray,
+        goal: np.ndarray,
+        block: np.ndarray,
+    ) -> list[np.ndarray]:
+        path = self._path_around(agent, goal, block)
+        length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+        peak = self._speed * float(self._rng.uniform(22.0, 32.0))
+        n_steps = max(3, math.ceil(1.875 * length / peak))
+        points = _resample_min_jerk(path, n_steps)
+        points = points + self._ou_noise(n_steps, sigma=1.5)
+        pause = int(self._rng.integers(1, 3))
+        return [*points, *([goal] * pause)]
+
+    def _path_around(
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        block: np.ndarray,
+    ) -> np.ndarray:
+        """Path from ``start`` to ``goal`` around the T, the shorter way round more often."""
+        clearance = 8.0
+        tee = shapely.Polygon(tee_to_world(TEE_OUTLINE, block[:2], block[2]))
+        keep_out = tee.buffer(AGENT_RADIUS + clearance / 2)
+        if not keep_out.intersects(shapely.LineString([start, goal])):
+            return np.array([start, goal])
+        ring = tee.buffer(AGENT_RADIUS + clearance, quad_segs=4).exterior
+        total = ring.length
+        s0 = ring.project(shapely.Point(start))
+        s1 = ring.project(shapely.Point(goal))
+        forward = (s1 - s0) % total
+        backward = total - forward
+        short_is_forward = forward <= backward
+        ratio = min(forward, backward) / max(forward, backward, 1e-9)
+        prefer_long = self._rng.random() < 0.5 * ratio**2
+        go_forward = short_is_forward != prefer_long
+        n = max(4, int((forward if go_forward else backward) / 10.0))
+        offsets = np.linspace(0.0, forward if go_forward else -backward, n)
+        ring_pts = np.array([ring.interpolate((s0 + o) % total).coords[0] for o in offsets])
+        path = np.vstack([start, ring_pts, goal])
+        path = _shortcut(path, keep_out)
+        path = _chaikin(path, 2)
+        return np.clip(path, _LOW, _HIGH)
+
+    def _ou_noise(self, n: int, sigma: float) -> np.ndarray:
+        rho = 0.85
+        noise = np.zeros((n, 2))
+        x = np.zeros(2)
+        for k in range(n):
+            x = rho * x + sigma * math.sqrt(1 - rho**2) * self._rng.standard_normal(2)
+            noise[k] = x
+        envelope = np.sin(np.pi * np.arange(1, n + 1) / (n + 1))[:, None]
+        return noise * envelope
+
+
+# --- geometry helpers -------------------------------------------------------------------------
+def _pose_error(block_pose: np.ndarray) -> float:
+    """Centre-of-gravity distance (px) plus `_ANGLE_WEIGHT` times the wrapped angle error (rad)."""
+    cog = tee_to_world(_COG_LOCAL[None], block_pose[:2], block_pose[2])[0]
+    goal_cog = tee_to_world(_COG_LOCAL[None], GOAL_POSE[:2], GOAL_POSE[2])[0]
+    angle = (block_pose[2] - GOAL_POSE[2] + math.pi) % (2 * math.pi) - math.pi
+    return float(np.linalg.norm(cog - goal_cog) + _ANGLE_WEIGHT * abs(angle))
+
+
+def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def _local_dir_to_world(v: np.ndarray, block: np.ndarray) -> np.ndarray:
+    return _rotate(v, float(block[2]))
+
+
+def _world_to_local(p: np.ndarray, block: np.ndarray) -> np.ndarray:
+    return _rotate(p - block[:2], -float(block[2]))
+
+
+_EDGES = [(TEE_OUTLINE[i], TEE_OUTLINE[(i + 1) % len(TEE_OUTLINE)]) for i in range(len(TEE_OUTLINE))]
+_EDGE_LENGTHS = np.array([np.linalg.norm(b - a) for a, b in _EDGES])
+
+
+def _outward_normal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = (b - a) / np.linalg.norm(b - a)
+    normal = np.array([d[1], -d[0]])
+    mid = (a + b) / 2
+    return normal if not _TEE.contains(shapely.Point(mid + normal)) else -normal
+
+
+_NORMALS = [_outward_normal(a, b) for a, b in _EDGES]
+
+
+def _sample_outline_point(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A point on the T outline (length-weighted, away from corners) and its outward normal."""
+    i = int(rng.choice(len(_EDGES), p=_EDGE_LENGTHS / _EDGE_LENGTHS.sum()))
+    a, b = _EDGES[i]
+    margin = min(0.45, 8.0 / _EDGE_LENGTHS[i])
+    t = rng.uniform(margin, 1 - margin)
+    return a + t * (b - a), _NORMALS[i]
+
+
+def _nearest_outline_point(local_point: np.ndarray) -> np.ndarray:
+    ring = _TEE.exterior
+    return np.array(ring.interpolate(ring.project(shapely.Point(local_point))).coords[0])
+
+
+def _stroke(push: _Push) -> list[np.ndarray]:
+    """Targets of a minimum-jerk push, plus one hold step that lets the PD-driven agent catch up."""
+    n = max(2, math.ceil(1.875 * push.length / push.peak_speed))
+    tau = np.arange(1, n + 1) / n
+    s = push.length * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    targets = [push.start + si * push.direction for si in s]
+    return [*targets, targets[-1]]
+
+
+def _resample_min_jerk(path: np.ndarray, n_steps: int) -> np.ndarray:
+    """Points along a polyline at minimum-jerk arc lengths, one per step ``1..n_steps``."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    tau = np.arange(1, n_steps + 1) / n_steps
+    s = cum[-1] * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    return np.stack([np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])], axis=1)
+
+
+def _shortcut(path: np.ndarray, keep_out: shapely.Geometry) -> np.ndarray:
+    """Greedy string pulling: skip waypoints while the direct segment stays clear."""
+    out = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and keep_out.intersects(shapely.LineString([path[i], path[j]])):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return np.array(out)
+
+
+def _chaikin(path: np.ndarray, iterations: int) -> np.ndarray:
+    """Corner cutting that keeps both end points."""
+    for _ in range(iterations):
+        if len(path) < 3:
+            return path
+        q = 0.75 * path[:-1] + 0.25 * path[1:]
+        r = 0.25 * path[:-1] + 0.75 * path[1:]
+        path = np.vstack([path[0], np.stack([q, r], axis=1).reshape(-1, 2)[1:-1], path[-1]])
+    return path

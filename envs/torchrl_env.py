@@ -1,0 +1,188 @@
+"""TorchRL factory for the ``KP/*`` Gymnasium environments (single or batched, DP-style seeding)."""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import gymnasium as gym
+import torch
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import (
+    CatFrames,
+    Compose,
+    DoubleToFloat,
+    EnvBase,
+    InitTracker,
+    ParallelEnv,
+    RewardSum,
+    SerialEnv,
+    StepCounter,
+    TransformedEnv,
+    UnsqueezeTransform,
+    default_info_dict_reader,
+)
+from torchrl.envs.libs.gym import GymWrapper
+
+OBS_HISTORY_KEY = "obs_history"
+
+#: Info entries recorded per step, with their TorchRL specs (float64 as the env computes them).
+INFO_SPECS: dict[str, dict[str, Unbounded]] = {
+    "pusht": {
+        "coverage": Unbounded(shape=(), dtype=torch.float64),
+        "is_success": Unbounded(shape=(), dtype=torch.bool),
+        "agent_pos": Unbounded(shape=(2,), dtype=torch.float64),
+        "block_pose": Unbounded(shape=(3,), dtype=torch.float64),
+    },
+}
+_ENV_INFO_FAMILY = {"KP/PushT-v0": "pusht", "KP/PushTKeypoints-v0": "pusht"}
+
+
+class FirstResetSeed(gym.Wrapper):
+    """Uses a fixed seed for the first `reset` that is called without one.
+
+    TorchRL's `rollout` resets without a seed; this makes the first episode start from
+    ``reset(seed=seed)`` (for Push-T: DP's legacy initial state for that seed). Later unseeded
+    resets draw from the env's own `np_random`, which that first reset seeded, so the sequence
+    of episodes is deterministic. An explicit seed (e.g. from TorchRL's `set_seed`) cancels it.
+
+    Args:
+        env: The Gymnasium env to wrap.
+        seed: Seed for the first unseeded reset, or None for no effect.
+    """
+
+    def __init__(self, env: gym.Env, seed: int | None) -> None:
+        super().__init__(env)
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise TypeError(f"seed must be an int or None, got {type(seed).__name__}")
+        self._pending_seed = seed
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Resets, substituting the pending seed if ``seed`` is None (once)."""
+        if seed is None:
+            seed = self._pending_seed
+        self._pending_seed = None
+        return self.env.reset(seed=seed, options=options)
+
+
+def make_env(
+    env_id: str = "KP/PushT-v0",
+    *,
+    num_envs: int | None = None,
+    parallel: bool = False,
+    seed: int | None = None,
+    n_obs_steps: int | None = None,
+    max_steps: int | None = None,
+    render: bool = False,
+    **gym_kwargs: Any,
+) -> EnvBase:
+    """Builds a TorchRL env for a ``KP/*`` id, with DP-style per-env seeding.
+
+    Each env is a `GymWrapper` around ``gym.make(env_id, ...)`` that records the info entries
+    ``coverage``, ``is_success``, ``agent_pos`` and ``block_pose`` at every step, in a
+    `TransformedEnv` with ``DoubleToFloat(observation)`` (the Gymnasium env is float64 as DP; the
+    TorchRL ``observation`` is float32), `InitTracker`, ``StepCounter(max_steps)``, `RewardSum` and,
+    if ``n_obs_steps`` is given, an ``obs_history`` entry ``[..., n_obs_steps, obs_dim]`` built by
+    ``UnsqueezeTransform(-2)`` + ``CatFrames(padding="same")`` (the first frame is repeated at a
+    reset; ``obs_history[..., -1, :] == observation``).
+
+    Seeding rule: env ``i`` of a batch gets seed ``seed + i`` for its first episode (a single env
+    gets ``seed``), so 50 envs with ``seed=100000`` start from DP's test states 100000..100049.
+    Later episodes of env ``i`` are drawn from its `np_random`, seeded by that first reset. Calling
+    TorchRL's ``env.set_seed(s)`` afterwards resets with TorchRL's own per-env seeds instead (not
+    ``s + i``); build a new env to replay DP's test states.
+
+    Args:
+        env_id: Registered ``KP/*`` Gymnasium id.
+        num_envs: None for one unbatched env; an int >= 1 for a batch of that many (batch size
+            ``[num_envs]``; use 1 to get a batched env with one member, as
+            `MultiStepActorWrapper` needs).
+        parallel: With ``num_envs``: `ParallelEnv` (worker processes) instead of `SerialEnv`.
+        seed: Seed of the first episode of env 0 (see the seeding rule), or None.
+        n_obs_steps: Length of the observation history (>= 1), or None for no history.
+        max_steps: Episode step limit (>= 1) for both Gymnasium's `TimeLimit` and TorchRL's
+            `StepCounter`; None keeps the id's registered limit (300 for Push-T).
+        render: Also return ``pixels`` (uint8 ``[..., H, W, 3]``) from ``render()``.
+        **gym_kwargs: Passed to ``gym.make`` (e.g. ``render_size=96``, ``damping``, ``legacy``).
+
+    Returns:
+        The TorchRL env.
+    """
+    if env_id not in _ENV_INFO_FAMILY:
+        raise ValueError(f"env_id must be one of {sorted(_ENV_INFO_FAMILY)}, got {env_id!r}")
+    for name, value in (
+        ("num_envs", num_envs),
+        ("n_obs_steps", n_obs_steps),
+        ("max_steps", max_steps),
+    ):
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or value < 1
+        ):
+            raise ValueError(f"{name} must be None or an int >= 1, got {value!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
+    if parallel and num_envs is None:
+        raise ValueError("parallel=True needs num_envs (an int >= 1)")
+
+    build = functools.partial(
+        _make_single_env,
+        env_id,
+        n_obs_steps=n_obs_steps,
+        max_steps=max_steps,
+        render=render,
+        gym_kwargs=gym_kwargs,
+    )
+    if num_envs is None:
+        return build(seed=seed)
+    factories = [
+        functools.partial(build, seed=None if seed is None else seed + i) for i in range(num_envs)
+    ]
+    batch_cls = ParallelEnv if parallel else SerialEnv
+    return batch_cls(num_envs, factories)
+
+
+def _make_single_env(
+    env_id: str,
+    *,
+    seed: int | None,
+    n_obs_steps: int | None,
+    max_steps: int | None,
+    render: bool,
+    gym_kwargs: dict[str, Any],
+) -> TransformedEnv:
+    """Builds one transformed env (module level so that `ParallelEnv` can pickle it).
+
+    Importing this module imports the `kan_policy.envs` package first, which registers the ids,
+    also inside `ParallelEnv` workers.
+    """
+    make_kwargs = dict(gym_kwargs)
+    if max_steps is not None:
+        make_kwargs["max_episode_steps"] = max_steps
+    if render:
+        make_kwargs["render_mode"] = "rgb_array"
+    gym_env = FirstResetSeed(gym.make(env_id, **make_kwargs), seed)
+    base = GymWrapper(gym_env, from_pixels=render, pixels_only=False)
+    info_spec = INFO_SPECS[_ENV_INFO_FAMILY[env_id]]
+    base.set_info_dict_reader(
+        default_info_dict_reader(list(info_spec), spec=Composite(dict(info_spec), shape=[]))
+    )
+    transforms = [
+        DoubleToFloat(in_keys=["observation"]),
+        InitTracker(),
+        StepCounter(max_steps=max_steps),
+        RewardSum(),
+    ]
+    if n_obs_steps is not None:
+        transforms += [
+            UnsqueezeTransform(-2, in_keys=["observation"], out_keys=[OBS_HISTORY_KEY]),
+            CatFrames(
+                N=n_obs_steps,
+                dim=-2,
+                in_keys=[OBS_HISTORY_KEY],
+                out_keys=[OBS_HISTORY_KEY],
+                padding="same",
+            ),
+        ]
+    return TransformedEnv(base, Compose(*transforms))

@@ -1,0 +1,157 @@
+"""The one structured config schema shared by every offline recipe (Hydra, validated).
+
+Hydra type-checks values against these dataclasses and rejects unknown keys (struct mode), so a
+misspelled override such as ``train.stpes=10`` fails before any work starts. Semantic checks
+(sizes that must agree, positive counts) happen in :func:`validate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+
+
+@dataclass
+class ModelConfig:
+    """Denoiser choice: ``name`` in dp_c, kp_c, dp_t, kp_t, dp_c_groupkan, dp_t_kanlinear."""
+
+    name: str = "kp_c"
+    preset: str = "cpu"
+    # Architecture fields replacing the preset's, e.g. ``+model.overrides.down_dims=[32,64,128]``.
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PolicyConfig:
+    """Chunking and sampling (Diffusion Policy's Push-T values)."""
+
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 8
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    sampler: str = "ddim"
+
+
+@dataclass
+class DataConfig:
+    """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
+
+    root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
+    episodes: int = 200  # demonstrations to generate when the dataset is missing
+    generate: bool = True  # generate missing demonstrations instead of failing
+    collect_seed: int = 0
+    workers: int = 2
+    max_train_episodes: int = 0  # 0: all episodes (DP's Push-T config uses 90 human ones)
+
+
+@dataclass
+class OptimConfig:
+    """AdamW with warm-up + cosine schedule (defaults: DP-C's)."""
+
+    lr: float = 1.0e-4
+    betas: list[float] = field(default_factory=lambda: [0.95, 0.999])
+    weight_decay: float = 1.0e-6
+    warmup_steps: int = 500
+    clip_norm: float = 1.0  # 0 disables gradient clipping
+
+
+@dataclass
+class TrainConfig:
+    """Length and bookkeeping of the run (intervals in optimisation steps)."""
+
+    steps: int = 6000
+    batch_size: int = 64
+    log_interval: int = 100
+    checkpoint_interval: int = 500
+    eval_interval: int = 2000  # 0: evaluate only at the end
+    progress_bar: bool = True
+    mask_padding: bool = False  # DP trains on edge-padded steps too
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+
+
+@dataclass
+class EvalConfig:
+    """Rollouts: the final test and the periodic checks during training."""
+
+    episodes: int = 50
+    start_seed: int = 100000  # Diffusion Policy's Push-T test seeds 100000..100049
+    max_steps: int = 300
+    num_envs: int = 25  # envs stepped together (one batched forward per chunk)
+    during_training_episodes: int = 10
+
+
+@dataclass
+class LoggerConfig:
+    """``backend``: ``csv``, ``tensorboard`` or ``""`` (no logging)."""
+
+    backend: str = "csv"
+
+
+@dataclass
+class OfflineConfig:
+    """Top level of every offline recipe."""
+
+    env: str = "KP/PushTKeypoints-v0"
+    seed: int = 0
+    device: str = "cpu"
+    threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+    run_dir: str = ""  # "" -> outputs/<model.name>/<env>/seed<seed>
+    resume: bool = True  # continue from run_dir's last checkpoint if there is one
+    model: ModelConfig = field(default_factory=ModelConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def register_schema() -> None:
+    """Register the schema as ``offline_schema`` for the recipes' ``defaults`` lists."""
+    ConfigStore.instance().store(name="offline_schema", node=OfflineConfig)
+
+
+def validate(cfg: Any) -> None:
+    """Semantic checks Hydra's type checks cannot express.
+
+    Raises:
+        ValueError: Naming the offending key and the expected value.
+    """
+    positive = {
+        "train.steps": cfg.train.steps,
+        "train.batch_size": cfg.train.batch_size,
+        "train.log_interval": cfg.train.log_interval,
+        "train.checkpoint_interval": cfg.train.checkpoint_interval,
+        "eval.episodes": cfg.eval.episodes,
+        "eval.max_steps": cfg.eval.max_steps,
+        "eval.num_envs": cfg.eval.num_envs,
+        "data.episodes": cfg.data.episodes,
+        "data.workers": cfg.data.workers,
+    }
+    for key, value in positive.items():
+        if value < 1:
+            raise ValueError(f"{key} must be >= 1, got {value}")
+    non_negative = {
+        "train.eval_interval": cfg.train.eval_interval,
+        "optim.warmup_steps": cfg.optim.warmup_steps,
+        "optim.clip_norm": cfg.optim.clip_norm,
+        "optim.weight_decay": cfg.optim.weight_decay,
+        "eval.during_training_episodes": cfg.eval.during_training_episodes,
+        "data.max_train_episodes": cfg.data.max_train_episodes,
+        "threads": cfg.threads,
+    }
+    for key, value in non_negative.items():
+        if value < 0:
+            raise ValueError(f"{key} must be >= 0, got {value}")
+    if not cfg.optim.lr > 0:
+        raise ValueError(f"optim.lr must be > 0, got {cfg.optim.lr}")
+    if len(cfg.optim.betas) != 2 or not all(0 <= b < 1 for b in cfg.optim.betas):
+        raise ValueError(f"optim.betas must be two numbers in [0, 1), got {list(cfg.optim.betas)}")
+    if cfg.logger.backend not in ("csv", "tensorboard", ""):
+        raise ValueError(f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}")
+    if cfg.eval.start_seed < 0:
+        raise ValueError(f"eval.start_seed must be >= 0, got {cfg.eval.start_seed}")

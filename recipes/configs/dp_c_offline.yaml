@@ -1,0 +1,20 @@
+# Config of recipes/dp_c_offline.py; every key is defined (and type-checked) by recipes/config_schema.py.
+defaults:
+  - offline_schema
+  - override hydra/job_logging: stdout
+  - _self_
+
+model:
+  name: dp_c
+
+optim:
+  # ConditionalUnet1D (Diffusion Policy): AdamW betas (0.95, 0.999), weight decay 1e-6.
+  lr: 1.0e-4
+  betas: [0.95, 0.999]
+  weight_decay: 1.0e-6
+  warmup_steps: 500
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .

@@ -1,0 +1,20 @@
+# Config of recipes/kp_t_offline.py; every key is defined (and type-checked) by recipes/config_schema.py.
+defaults:
+  - offline_schema
+  - override hydra/job_logging: stdout
+  - _self_
+
+model:
+  name: kp_t
+
+optim:
+  # TransformerForDiffusion on Push-T (Diffusion Policy): AdamW betas (0.9, 0.95), weight decay 0.1.
+  lr: 1.0e-4
+  betas: [0.9, 0.95]
+  weight_decay: 1.0e-1
+  warmup_steps: 1000
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .

@@ -1,0 +1,17 @@
+"""KP-C: Diffusion Policy's 1-D U-Net with Emb-KAN stages at its core (KAN Policy, Fig. 2), trained offline.
+
+With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
+``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.
+
+    python recipes/kp_c_offline.py [env=KP/PushT-v0] [model.preset=paper] [train.steps=...]
+    torchrun --nproc_per_node=2 recipes/kp_c_offline.py      # data-parallel (gloo on CPU)
+
+Config: recipes/configs/kp_c_offline.yaml (schema: recipes/config_schema.py).
+"""
+
+from offline_entry import hydra_main
+
+main = hydra_main("kp_c_offline")
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,17 @@
+"""KP-T: Diffusion Policy's transformer denoiser with a Group-KAN output head (KAN Policy), trained offline.
+
+With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
+``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.
+
+    python recipes/kp_t_offline.py [env=KP/PushT-v0] [model.preset=paper] [train.steps=...]
+    torchrun --nproc_per_node=2 recipes/kp_t_offline.py      # data-parallel (gloo on CPU)
+
+Config: recipes/configs/kp_t_offline.yaml (schema: recipes/config_schema.py).
+"""
+
+from offline_entry import hydra_main
+
+main = hydra_main("kp_t_offline")
+
+if __name__ == "__main__":
+    main()

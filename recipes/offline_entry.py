@@ -1,0 +1,21 @@
+"""Hydra entry point shared by the ``*_offline.py`` recipes (one schema, one config file each)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import hydra
+from config_schema import register_schema
+from offline_recipe import run
+from omegaconf import DictConfig
+
+
+def hydra_main(config_name: str) -> Callable[[], None]:
+    """The ``main`` of a recipe whose config is ``recipes/configs/<config_name>.yaml``."""
+    register_schema()
+
+    @hydra.main(version_base="1.3", config_path="configs", config_name=config_name)
+    def main(cfg: DictConfig) -> None:
+        run(cfg)
+
+    return main

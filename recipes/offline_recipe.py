@@ -1,0 +1,220 @@
+"""The body shared by every offline diffusion-policy recipe (kp_c, kp_t, dp_c, dp_t, ablations).
+
+Reads top to bottom: demonstrations -> policy -> window buffer -> loss -> optimizer/EMA ->
+TorchRL Trainer (resumable, Ctrl-C safe) -> final evaluation on the test seeds -> results.
+Each ``recipes/<variant>_offline.py`` only picks its config file; all use one schema
+(``recipes/config_schema.py``). Runs under ``torchrun --nproc_per_node=N`` as DDP.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+from config_schema import validate
+from offline_setup import (
+    PUSHT_CONTROL_DT,
+    PUSHT_METRIC_SETTINGS,
+    VARIANT_LABELS,
+    check_demonstrations,
+    init_distributed,
+    make_demonstrations,
+    make_eval_env_factory,
+    make_logger,
+    make_policy,
+    make_policy_config,
+    resolve_run_dir,
+    run_identity,
+    select_train_episodes,
+)
+from omegaconf import DictConfig
+from torch.nn.parallel import DistributedDataParallel
+from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
+
+from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.ema import EMAModel
+from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
+from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
+from kan_policy.agents.evaluation.summary_table import format_results_table
+from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
+from kan_policy.agents.window_sampler import make_window_buffer
+from kan_policy.modules.denoiser_factory import count_parameters
+
+
+def run(cfg: DictConfig) -> dict | None:
+    """Train one variant offline and evaluate it; returns the final summary on rank 0."""
+    validate(cfg)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    rank, world_size = init_distributed()
+    if cfg.train.batch_size % world_size:
+        raise ValueError(
+            f"train.batch_size={cfg.train.batch_size} must be divisible by the {world_size} ranks"
+        )
+    run_dir = resolve_run_dir(cfg)
+    identity = run_identity(cfg)
+    checkpoint_dir = run_dir / "checkpoints"
+    resume_from = _resume_point(checkpoint_dir, identity, cfg.resume)
+    torch.manual_seed(cfg.seed)  # identical initial weights on every rank
+
+    # DATA: rank 0 generates missing demonstrations while the other ranks wait.
+    if rank == 0:
+        rows, metadata = make_demonstrations(cfg)
+    if world_size > 1:
+        dist.barrier()
+    if rank != 0:
+        rows, metadata = make_demonstrations(cfg)
+    check_demonstrations(rows, metadata, cfg.env)
+
+    # POLICY: normalizer fitted on every demonstration frame, as Diffusion Policy.
+    policy_config = make_policy_config(cfg, rows["observation"].shape[-1], rows["action"].shape[-1])
+    policy = make_policy(policy_config, rows, cfg.device)
+    variant = VARIANT_LABELS[cfg.model.name]
+    if rank == 0:
+        print(f"{variant} ({cfg.model.preset}): {count_parameters(policy.denoiser):,} parameters")
+
+    # WINDOWS with DP's edge padding; each rank draws its own stream.
+    train_rows = select_train_episodes(rows, cfg.data.max_train_episodes)
+    sample_generator = torch.Generator().manual_seed(1_000_003 * cfg.seed + rank)
+    buffer = make_window_buffer(
+        train_rows,
+        horizon=policy_config.horizon,
+        n_obs_steps=policy_config.n_obs_steps,
+        n_action_steps=policy_config.n_action_steps,
+        batch_size=cfg.train.batch_size // world_size,
+        generator=sample_generator,
+    )
+
+    # LOSS, OPTIMIZER, EMA.
+    loss_generator = torch.Generator(device=cfg.device).manual_seed(2_000_003 * cfg.seed + rank)
+    loss_module = DiffusionChunkLoss(
+        policy,
+        n_obs_steps=policy_config.n_obs_steps,
+        generator=loss_generator,
+        mask_padding=cfg.train.mask_padding,
+    )
+    if world_size > 1:
+        loss_module = DistributedDataParallel(loss_module)
+    optimizer = make_optimizer(
+        policy,
+        lr=cfg.optim.lr,
+        betas=tuple(cfg.optim.betas),
+        weight_decay=cfg.optim.weight_decay,
+    )
+    ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
+
+    # EVALUATION during training (rank 0): success on the first test seeds, EMA weights.
+    make_env = make_eval_env_factory(cfg, policy_config.n_obs_steps)
+
+    def evaluate_during_training(ema_policy: DiffusionPolicy) -> dict[str, float]:
+        records, _ = evaluate_policy(
+            ema_policy,
+            make_env,
+            start_seed=cfg.eval.start_seed,
+            episodes=cfg.eval.during_training_episodes,
+            num_envs=min(cfg.eval.num_envs, cfg.eval.during_training_episodes),
+            max_steps=cfg.eval.max_steps,
+            dt=PUSHT_CONTROL_DT,
+            settings=PUSHT_METRIC_SETTINGS,
+            progress=False,
+        )
+        return {
+            "success_rate": sum(r.success for r in records) / len(records),
+            "mean_score": sum(r.score for r in records) / len(records),
+        }
+
+    is_main = rank == 0
+    trainer = make_offline_trainer(
+        loss_module=loss_module,
+        policy=policy,
+        optimizer=optimizer,
+        buffer=buffer,
+        sample_generator=sample_generator,
+        loss_generator=loss_generator,
+        total_steps=cfg.train.steps,
+        warmup_steps=cfg.optim.warmup_steps,
+        ema=ema,
+        checkpoint_dir=checkpoint_dir if is_main else None,
+        checkpoint_interval=cfg.train.checkpoint_interval,
+        snapshot_dir=run_dir / "snapshots" if is_main else None,
+        eval_interval=cfg.train.eval_interval,
+        evaluate=evaluate_during_training
+        if is_main and cfg.eval.during_training_episodes
+        else None,
+        logger=make_logger(cfg, run_dir) if is_main else None,
+        log_interval=cfg.train.log_interval,
+        clip_norm=cfg.optim.clip_norm or None,
+        progress_bar=cfg.train.progress_bar and is_main,
+        device=cfg.device,
+        batch_size=cfg.train.batch_size,
+        checkpoint_metadata={"kan_policy_run": identity, "train_seed": cfg.seed},
+    )
+    if resume_from is not None:
+        trainer.load_from_file(resume_from)
+        if is_main:
+            print(f"resumed from {resume_from} at step {trainer.collected_frames}")
+
+    # TRAIN (the first Ctrl-C stops at the next step boundary and writes a checkpoint).
+    if trainer.collected_frames < cfg.train.steps:
+        with trainer.stop_on_signal():
+            trainer.train()
+    if world_size > 1:
+        dist.barrier()
+    if trainer.collected_frames < cfg.train.steps:
+        if is_main:
+            print(f"stopped at step {trainer.collected_frames}; rerun the same command to resume")
+        return None
+    if not is_main:
+        return None
+
+    # FINAL EVALUATION on the test seeds with the EMA weights.
+    records, _ = evaluate_policy(
+        ema.module,
+        make_env,
+        start_seed=cfg.eval.start_seed,
+        episodes=cfg.eval.episodes,
+        num_envs=cfg.eval.num_envs,
+        max_steps=cfg.eval.max_steps,
+        dt=PUSHT_CONTROL_DT,
+        settings=PUSHT_METRIC_SETTINGS,
+        labels=EpisodeLabels(
+            checkpoint_id="last",
+            checkpoint_step=cfg.train.steps,
+            training_seed=cfg.seed,
+            variant=variant,
+            task=cfg.env,
+        ),
+    )
+    eval_dir = run_dir / "eval"
+    save_records_json(records, eval_dir / "results.json")
+    save_records_csv(records, eval_dir / "results.csv")
+    table, summary = format_results_table(records)
+    (eval_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(table)
+    print(f"results: {eval_dir / 'results.json'}")
+    return summary
+
+
+def _resume_point(checkpoint_dir: Path, identity: dict, resume: bool) -> Path | None:
+    """Latest resume checkpoint of this run, after checking it was made with the same config."""
+    if not checkpoint_dir.is_dir() or not any(checkpoint_dir.iterdir()):
+        return None
+    if not resume:
+        raise ValueError(
+            f"{checkpoint_dir} already holds checkpoints and resume=false: pick another run_dir "
+            "or remove that folder (nothing was overwritten)"
+        )
+    path = resolve_checkpoint_path(checkpoint_dir)
+    stored = Checkpoint.manifest(path).get("metadata", {}).get("kan_policy_run")
+    if stored != identity:
+        changed = sorted(
+            key for key in set(identity) | set(stored or {}) if (stored or {}).get(key) != identity.get(key)
+        )
+        raise ValueError(
+            f"{checkpoint_dir} holds a run with a different config (differs in {changed}); "
+            "use another run_dir or resume=false"
+        )
+    return path

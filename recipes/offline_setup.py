@@ -1,0 +1,194 @@
+"""``make_*`` helpers of the offline recipes: they turn the validated config into library objects.
+
+Only this module and the recipe bodies read the Hydra config; everything they build takes typed
+arguments (TorchRL's sota-implementations split).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.distributed as dist
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict
+from torchrl.data.datasets import load_dataset
+from torchrl.envs import EnvBase
+from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
+
+import kan_policy.envs
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.evaluation.metrics import TrajectoryMetricSettings
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.envs.dataset_catalog import dataset_name
+
+#: Push-T smoothness-metric settings: positions in px; v_ε = 1 px/s; speed gate 5 px/s.
+PUSHT_METRIC_SETTINGS = TrajectoryMetricSettings(length_unit="px", speed_epsilon=1.0, min_speed=5.0)
+PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
+
+# Short names the paper uses for the variants.
+VARIANT_LABELS = {
+    "dp_c": "DP-C",
+    "kp_c": "KP-C",
+    "dp_t": "DP-T",
+    "kp_t": "KP-T",
+    "dp_c_groupkan": "DP-C+Group-KAN",
+    "dp_t_kanlinear": "DP-T+KANLinear",
+}
+
+
+# ----------------------------------------------------------------------------- processes
+
+
+def init_distributed() -> tuple[int, int]:
+    """Join the ``torchrun`` process group if there is one (gloo on CPU, NCCL on GPU).
+
+    Returns:
+        ``(rank, world_size)``; ``(0, 1)`` outside ``torchrun``.
+    """
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    if world_size == 1:
+        return 0, 1
+    backend = "nccl" if torch.cuda.is_available() else "gloo"
+    dist.init_process_group(backend)
+    return dist.get_rank(), dist.get_world_size()
+
+
+def resolve_run_dir(cfg: DictConfig) -> Path:
+    """``cfg.run_dir`` or ``outputs/<model>/<env>/seed<seed>``."""
+    if cfg.run_dir:
+        return Path(cfg.run_dir)
+    env_slug = cfg.env.replace("/", "_")
+    return Path("outputs") / cfg.model.name / env_slug / f"seed{cfg.seed}"
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def make_demonstrations(cfg: DictConfig) -> tuple[TensorDict, dict[str, Any]]:
+    """Load (generating if allowed and missing) the scripted-expert demonstrations of ``cfg.env``.
+
+    Returns:
+        ``(rows [N] with observation/action/episode, dataset metadata)``.
+    """
+    dataset = load_dataset(
+        f"kp:{dataset_name(cfg.env)}",
+        root=cfg.data.root or None,
+        generate=cfg.data.generate,
+        generate_episodes=cfg.data.episodes,
+        generate_seed=cfg.data.collect_seed,
+        generate_workers=cfg.data.workers,
+    )
+    rows = dataset[:].select("observation", "action", "episode")
+    return rows, dataset.metadata
+
+
+def select_train_episodes(rows: TensorDict, max_episodes: int) -> TensorDict:
+    """The first ``max_episodes`` episodes in storage order (``0``: all)."""
+    if max_episodes == 0:
+        return rows
+    episode_ids = torch.unique_consecutive(rows["episode"])
+    if max_episodes > len(episode_ids):
+        raise ValueError(
+            f"data.max_train_episodes={max_episodes} exceeds the {len(episode_ids)} episodes "
+            "of the dataset"
+        )
+    keep = torch.isin(rows["episode"], episode_ids[:max_episodes])
+    return rows[keep]
+
+
+# ----------------------------------------------------------------------------- env
+
+
+def make_eval_env_factory(cfg: DictConfig, n_obs_steps: int):
+    """``make(first_seed, num_envs, render)`` of batched envs for evaluation rollouts."""
+
+    def make(first_seed: int, num_envs: int, render: bool) -> EnvBase:
+        return kan_policy.envs.make_env(
+            cfg.env,
+            num_envs=num_envs,
+            seed=first_seed,
+            n_obs_steps=n_obs_steps,
+            max_steps=cfg.eval.max_steps,
+            render=render,
+            **({"render_size": 256} if render else {}),
+        )
+
+    return make
+
+
+def env_dims(env_id: str) -> tuple[int, int]:
+    """``(obs_dim, action_dim)`` of an env, read from its TorchRL specs."""
+    env = kan_policy.envs.make_env(env_id)
+    try:
+        obs_dim = env.observation_spec["observation"].shape[-1]
+        action_dim = env.action_spec.shape[-1]
+    finally:
+        env.close()
+    return int(obs_dim), int(action_dim)
+
+
+# ----------------------------------------------------------------------------- policy
+
+
+def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> DiffusionPolicyConfig:
+    """The typed policy config of the run."""
+    return DiffusionPolicyConfig(
+        denoiser=cfg.model.name,
+        preset=cfg.model.preset,
+        denoiser_overrides=OmegaConf.to_container(cfg.model.overrides, resolve=True),
+        obs_dim=obs_dim,
+        action_dim=action_dim,
+        horizon=cfg.policy.horizon,
+        n_obs_steps=cfg.policy.n_obs_steps,
+        n_action_steps=cfg.policy.n_action_steps,
+        num_train_timesteps=cfg.policy.num_train_timesteps,
+        num_inference_steps=cfg.policy.num_inference_steps,
+        sampler=cfg.policy.sampler,
+        env_id=cfg.env,
+    )
+
+
+def check_demonstrations(rows: TensorDict, metadata: dict[str, Any], env_id: str) -> None:
+    """The dataset must have been made for ``env_id`` and match its dims."""
+    obs_dim, action_dim = env_dims(env_id)
+    data_obs, data_act = rows["observation"].shape[-1], rows["action"].shape[-1]
+    if metadata.get("env_id") not in (None, env_id):
+        raise ValueError(f"dataset was made for {metadata.get('env_id')!r}, not {env_id!r}")
+    if (data_obs, data_act) != (obs_dim, action_dim):
+        raise ValueError(
+            f"dataset dims (obs {data_obs}, action {data_act}) do not match {env_id} "
+            f"(obs {obs_dim}, action {action_dim})"
+        )
+
+
+def make_policy(config: DiffusionPolicyConfig, rows: TensorDict, device: str) -> DiffusionPolicy:
+    """Build the policy and fit its normalizer on all demonstration frames (as DP)."""
+    policy = DiffusionPolicy(config)
+    policy.fit_normalizer(rows["observation"].float(), rows["action"].float())
+    return policy.to(device)
+
+
+# ----------------------------------------------------------------------------- logging
+
+
+def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:
+    """CSV (default) or TensorBoard logger under ``run_dir/logs``; ``None`` when disabled."""
+    if cfg.logger.backend == "":
+        return None
+    if cfg.logger.backend == "tensorboard":
+        return TensorboardLogger(exp_name="train", log_dir=str(run_dir / "logs"))
+    return CSVLogger(exp_name="train", log_dir=str(run_dir / "logs"))
+
+
+def run_identity(cfg: DictConfig) -> dict[str, Any]:
+    """The config keys that must not change when a run is resumed."""
+    container = OmegaConf.to_container(cfg, resolve=True)
+    for volatile in ("resume", "run_dir", "threads", "device"):
+        container.pop(volatile, None)
+    container["train"].pop("progress_bar", None)
+    container["eval"] = {"during_training_episodes": container["eval"]["during_training_episodes"]}
+    return json.loads(json.dumps(container))

@@ -1,0 +1,169 @@
+"""Episode records: construction, validation, JSON/CSV round trips and metric recomputation."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from kan_policy.agents.evaluation import metrics as m
+from kan_policy.agents.evaluation.records import (
+    EpisodeRecord,
+    build_pusht_episode_record,
+    load_records_csv,
+    load_records_json,
+    recompute_metrics,
+    save_records_csv,
+    save_records_json,
+)
+
+
+def pusht_record(seed: int = 100000, coverage=(0.1, 0.5, 0.97), still: bool = False, **overrides):
+    theta = np.linspace(0.0, np.pi, 40)
+    positions = np.stack([256 + 100 * np.cos(theta), 256 + 100 * np.sin(theta)], axis=1)
+    if still:
+        positions = np.full((40, 2), 256.0)
+    fields = dict(
+        positions=positions,
+        dt=0.1,
+        steps=39,
+        coverage=np.array(coverage),
+        settings=m.PUSHT_METRIC_SETTINGS,
+        seed=seed,
+        inference_latency_ms=12.5,
+        checkpoint_id="epoch=0050",
+        checkpoint_step=50,
+        training_seed=42,
+        variant="KP-C",
+        task="PushT",
+    )
+    fields.update(overrides)
+    return build_pusht_episode_record(**fields)
+
+
+def test_build_derives_outcome_and_metrics():
+    record = pusht_record(coverage=(0.1, 0.5, 0.76))
+    assert record.success is False
+    assert record.score == pytest.approx(0.8)
+    assert record.coverage_max == pytest.approx(0.76)
+    assert record.execution_time == pytest.approx(3.9)
+    expected = m.trajectory_metrics(record.positions, 0.1, m.PUSHT_METRIC_SETTINGS)
+    assert record.curvature == expected["curvature"].value
+    assert record.curvature_gated == expected["curvature_gated"].value
+    assert record.curvature_arc_weighted == expected["curvature_arc_weighted"].value
+    assert record.dsj == expected["dsj"].value
+    assert record.log10_dsj == pytest.approx(math.log10(record.dsj))
+    assert record.length_unit == "px" and math.isnan(record.smoothing_sigma)
+    assert pusht_record(coverage=(0.2, 0.96)).success is True
+
+
+def test_positions_are_copied_and_read_only():
+    positions = np.zeros((5, 2)) + np.arange(5)[:, None]
+    record = dataclasses.replace(pusht_record(), positions=positions)
+    positions[0, 0] = 99.0
+    assert record.positions[0, 0] == 0.0
+    with pytest.raises(ValueError):
+        record.positions[0, 0] = 1.0
+
+
+def test_json_round_trip_keeps_nan_and_positions(tmp_path):
+    records = [pusht_record(100000), pusht_record(100001, still=True)]
+    assert math.isnan(records[1].curvature) and math.isnan(records[1].dsj)
+    path = save_records_json(records, tmp_path / "sub" / "records.json")
+
+    def reject(constant):
+        raise AssertionError(f"non-standard JSON constant {constant}")
+
+    json.loads(path.read_text(), parse_constant=reject)  # strict JSON: NaN stored as null
+    loaded = load_records_json(path)
+    assert loaded == records
+    np.testing.assert_array_equal(loaded[0].positions, records[0].positions)
+
+
+def test_csv_round_trip_keeps_scalars(tmp_path):
+    records = [pusht_record(100000), pusht_record(100001, still=True, coverage=(0.3,))]
+    loaded = load_records_csv(save_records_csv(records, tmp_path / "records.csv"))
+    assert loaded == [dataclasses.replace(r, positions=None) for r in records]
+    assert all(r.positions is None for r in loaded)
+    header = (tmp_path / "records.csv").read_text().splitlines()[0]
+    assert "log10_dsj" in header and "positions" not in header
+
+
+def test_missing_and_corrupt_files(tmp_path):
+    for loader in (load_records_json, load_records_csv):
+        with pytest.raises(FileNotFoundError, match="nope"):
+            loader(tmp_path / "nope")
+    garbage = tmp_path / "garbage.json"
+    garbage.write_text("{not json")
+    with pytest.raises(ValueError, match=r"garbage\.json"):
+        load_records_json(garbage)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"format": "something-else", "records": []}))
+    with pytest.raises(ValueError, match=r"other\.json"):
+        load_records_json(other)
+    path = save_records_json([pusht_record()], tmp_path / "records.json")
+    payload = json.loads(path.read_text())
+    del payload["records"][0]["dsj"]
+    path.write_text(json.dumps(payload))
+    with pytest.raises(ValueError, match=r"records.json: record 0.*dsj"):
+        load_records_json(path)
+    payload["records"][0]["dsj"] = 1.0
+    payload["records"][0]["positions"] = [[1.0, 2.0, 3.0, 4.0]]
+    path.write_text(json.dumps(payload))
+    with pytest.raises(ValueError, match="positions"):
+        load_records_json(path)
+
+
+def test_corrupt_csv(tmp_path):
+    bad_header = tmp_path / "bad.csv"
+    bad_header.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=r"bad\.csv.*missing columns"):
+        load_records_csv(bad_header)
+    path = save_records_csv([pusht_record(), pusht_record(100001)], tmp_path / "r.csv")
+    lines = path.read_text().splitlines()
+    columns = lines[0].split(",")
+    cells = lines[2].split(",")
+    cells[columns.index("steps")] = "many"
+    path.write_text("\n".join([*lines[:2], ",".join(cells)]) + "\n")
+    with pytest.raises(ValueError, match=r"r\.csv: row 3.*steps"):
+        load_records_csv(path)
+
+
+def test_recompute_metrics_from_positions():
+    record = pusht_record()
+    assert recompute_metrics(record) == record
+    stricter = m.TrajectoryMetricSettings("px", speed_epsilon=50.0, min_speed=1000.0)
+    changed = recompute_metrics(record, stricter)
+    assert changed.speed_epsilon == 50.0 and changed.min_speed == 1000.0
+    assert changed.curvature < record.curvature
+    assert math.isnan(changed.curvature_gated)
+    assert changed.dsj == record.dsj and changed.success == record.success
+    with pytest.raises(ValueError, match="positions"):
+        recompute_metrics(dataclasses.replace(record, positions=None))
+    with pytest.raises(ValueError, match="length_unit"):
+        recompute_metrics(record, m.ROBOT_METRIC_SETTINGS)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "error"),
+    [
+        ("success", 1, TypeError),
+        ("score", 1.5, ValueError),
+        ("coverage_max", -0.1, ValueError),
+        ("dsj", math.inf, ValueError),
+        ("steps", -3, ValueError),
+        ("seed", 1.0, TypeError),
+        ("dt", 0.0, ValueError),
+        ("variant", "", TypeError),
+        ("positions", np.zeros((4, 5)), ValueError),
+    ],
+)
+def test_validation(field, value, error):
+    with pytest.raises(error, match=field):
+        dataclasses.replace(pusht_record(), **{field: value})
+
+
+def test_save_rejects_non_records(tmp_path):
+    with pytest.raises(TypeError, match="EpisodeRecord"):
+        save_records_json([{"seed": 1}], tmp_path / "x.json")
+    assert isinstance(pusht_record(), EpisodeRecord)
