@@ -140,21 +140,24 @@ class EMAHook(TrainerHookBase):
         trainer.register_module(name, self)
 
 
-class ThroughputLogHook(TrainerHookBase):
-    """``post_optim_log``: loss and samples/s for the progress bar and the logger."""
+class ProgressLogHook(TrainerHookBase):
+    """``post_optim_complete_log``: loss and samples/s for the progress bar and the logger."""
 
     def __init__(self, batch_size: int) -> None:
         self.batch_size = batch_size
         self._last_time: float | None = None
         self._rate = 0.0
 
-    def __call__(self, batch: TensorDictBase) -> dict[str, Any]:
+    def __call__(self, optim_steps: int, average_losses: TensorDictBase | None) -> dict[str, Any]:
         now = time.perf_counter()
         if self._last_time is not None:
             rate = self.batch_size / max(now - self._last_time, 1e-9)
-            self._rate = rate if self._rate == 0 else 0.9 * self._rate + 0.1 * rate
+            self._rate = rate if self._rate == 0 else 0.95 * self._rate + 0.05 * rate
         self._last_time = now
-        return {"train/samples_per_s": self._rate, "log_pbar": True}
+        out: dict[str, Any] = {"train/samples_per_s": self._rate, "log_pbar": True}
+        if average_losses is not None:
+            out["train/loss"] = float(average_losses["loss_diffusion"])
+        return out
 
     def state_dict(self) -> dict[str, Any]:
         return {}
@@ -162,8 +165,8 @@ class ThroughputLogHook(TrainerHookBase):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         pass
 
-    def register(self, trainer: Trainer, name: str = "throughput") -> None:
-        trainer.register_op("post_optim_log", self)
+    def register(self, trainer: Trainer, name: str = "progress") -> None:
+        trainer.register_op("post_optim_complete_log", self)
 
 
 class EvaluationHook(TrainerHookBase):
@@ -361,7 +364,7 @@ def make_offline_trainer(
     )
     lr_hook.register(trainer)
     EMAHook(policy, ema).register(trainer)
-    ThroughputLogHook(batch_size).register(trainer)
+    ProgressLogHook(batch_size).register(trainer)
     if snapshot_dir is not None:
         EvaluationHook(
             trainer,

@@ -1,4 +1,4 @@
-"""Where the project's demonstration datasets live, what they are called, and how TorchRL finds them.
+"""Where demonstration datasets live, what they are called, and how TorchRL finds them.
 
 This module is deliberately light (standard library only): ``kan_policy.envs`` imports it at package
 import time to register the ``"kp"`` prefix with :func:`torchrl.data.datasets.load_dataset`, and

@@ -33,9 +33,8 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
-from tqdm.auto import tqdm
-
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from tqdm.auto import tqdm
 
 EPISODE_SEED_STRIDE = 1_000_000
 STAGING_SUFFIX = ".staging"
@@ -49,7 +48,7 @@ class DemoPolicy(Protocol):
         """Prepare for a new episode; ``env`` has just been reset."""
 
     def act(self, obs: np.ndarray, env: gym.Env) -> np.ndarray:
-        """Return the action ``(action_dim,)`` for observation ``obs``; may read ``env.unwrapped``."""
+        """Return the action ``(action_dim,)`` for ``obs``; may read ``env.unwrapped``."""
 
 
 @dataclass(frozen=True)
@@ -225,7 +224,8 @@ def collect_demos(
             ``overwrite`` is False.
         RuntimeError: ``max_attempts`` attempts yielded fewer than ``n_episodes`` successes.
     """
-    for arg, value, low in (("n_episodes", n_episodes, 1), ("seed", seed, 0), ("workers", workers, 1)):
+    checks = (("n_episodes", n_episodes, 1), ("seed", seed, 0), ("workers", workers, 1))
+    for arg, value, low in checks:
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{arg} must be an int >= {low}, got {value!r}")
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
@@ -250,9 +250,10 @@ def collect_demos(
         prefix = _determined_prefix(attempts, n_episodes)
         assert prefix is not None
     chosen = [attempts[k] for k in range(prefix + 1)]
-    dataset_is_answer = all(a.columns is not None for a in chosen if a.success) and len(
-        [a for a in attempts.values() if a.columns is not None]
-    ) == n_episodes
+    dataset_is_answer = (
+        all(a.columns is not None for a in chosen if a.success)
+        and len([a for a in attempts.values() if a.columns is not None]) == n_episodes
+    )
     if dataset_is_answer:
         shutil.rmtree(staging, ignore_errors=True)
     else:
@@ -467,11 +468,10 @@ def _ignore_sigint() -> None:
 class _InlineExecutor(cf.Executor):
     """Runs submitted calls at once in this process (``workers=1``)."""
 
-    def submit(self, fn, /, *args, **kwargs):  # noqa: D102
+    def submit(self, fn, /, *args, **kwargs):
         future: cf.Future = cf.Future()
         try:
             future.set_result(fn(*args, **kwargs))
         except Exception as err:
             future.set_exception(err)
         return future
-

@@ -4,12 +4,12 @@ A dataset is a directory ``ROOT/<name>/`` holding a TensorDict memory map (``td.
 ``meta.json`` per nested level and one ``<key>.memmap`` file per tensor) plus ``metadata.json``.
 Rows are environment steps of successful episodes, concatenated episode after episode:
 
-======================  ========  ===============  ==================================================
+======================  ========  ===============  =================================================
 key                     dtype     shape per row    meaning
-======================  ========  ===============  ==================================================
+======================  ========  ===============  =================================================
 observation             float32   (obs_dim,)       observation the action was chosen from
 action                  float32   (2,)             action sent to ``env.step`` (target agent px)
-state                   float64   (5,)             privileged state [ax, ay, bx, by, angle] (px, rad)
+state                   float64   (5,)             privileged state [ax, ay, bx, by, angle]
 episode                 int64     ()               episode index 0..n_episodes-1
 step                    int64     ()               step index within the episode, from 0
 next.observation        float32   (obs_dim,)       observation after the step
@@ -20,7 +20,7 @@ next.truncated          bool      (1,)             episode cut by a time limit
 next.coverage           float64   ()               goal coverage after the step, in [0, 1]
 next.is_success         bool      ()               coverage > success threshold after the step
 next.agent_pos          float64   (2,)             agent position after the step (px)
-======================  ========  ===============  ==================================================
+======================  ========  ===============  =================================================
 
 ``metadata.json`` holds ``format_version``, ``env_id``, ``source``, ``obs_dim``, ``action_dim``,
 ``n_episodes``, ``n_steps``, ``episode_lengths`` and source-specific fields (expert name/version,
@@ -39,11 +39,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
 from tensordict import TensorDict
 from torchrl.data.datasets.common import BaseDatasetExperienceReplay
 from torchrl.data.replay_buffers import ImmutableDatasetWriter, TensorStorage
-
-from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
 
 DATASET_FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
@@ -143,7 +142,7 @@ def write_dataset(
         "format_version": DATASET_FORMAT_VERSION,
         "obs_dim": int(arrays["observation"].shape[1]),
         "action_dim": ACTION_DIM,
-        "n_steps": int(len(arrays["action"])),
+        "n_steps": len(arrays["action"]),
         "n_episodes": len(lengths),
         "episode_lengths": lengths,
     }
@@ -359,7 +358,9 @@ def _check_rows(rows: TensorDict, metadata: Mapping[str, Any], path: Path) -> No
     lengths = np.asarray(metadata["episode_lengths"], dtype=np.int64)
     meta_file = path / METADATA_FILE
     if rows.batch_size != torch.Size([n_steps]):
-        raise CorruptDatasetError(f"{path}: {rows.batch_size[0]} rows but {meta_file} n_steps={n_steps}")
+        raise CorruptDatasetError(
+            f"{path}: {rows.batch_size[0]} rows but {meta_file} says n_steps={n_steps}"
+        )
     if len(lengths) != metadata["n_episodes"] or lengths.sum() != n_steps or (lengths < 1).any():
         raise CorruptDatasetError(f"{meta_file}: episode_lengths disagree with n_episodes/n_steps")
     for key in ("observation", "next.observation"):

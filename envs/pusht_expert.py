@@ -7,11 +7,13 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+import pymunk
 import shapely
-
 from kan_policy.envs.pusht import (
     AGENT_RADIUS,
+    BLOCK_MASS,
     GOAL_POSE,
+    TEE_BAR,
     TEE_OUTLINE,
     WALL_RADIUS,
     PushTEnv,
@@ -26,6 +28,8 @@ _HIGH = 506.0 - WALL_RADIUS - AGENT_RADIUS - 1.0
 _TEE = shapely.Polygon(TEE_OUTLINE)
 # Near the goal, 1 px of offset costs ~2.7% coverage and 1 degree ~2.0%, so 1 rad ~ 110 px.
 _ANGLE_WEIGHT = 110.0
+# The block's moment of inertia as the env builds it (DP counts the bar's moment twice).
+_BLOCK_MOMENT = 2.0 * pymunk.moment_for_poly(BLOCK_MASS, TEE_BAR.tolist())
 
 
 @dataclass(frozen=True)
@@ -126,17 +130,36 @@ class PushTExpert:
     def _decide(self, sim_state: np.ndarray) -> None:
         agent, block = sim_state[:2], sim_state[4:7]
         error = _pose_error(block)
-        plans = []
-        for push in self._sample_pushes(agent, block, error):
-            targets = _stroke(push)
-            if push.needs_approach:
-                targets = self._approach(agent, push.start, block) + targets
-            plans.append((self._score(targets, sim_state, error), len(plans), targets))
+        plans: list[tuple[float, int, list[np.ndarray]]] = []
+        for _ in range(3):  # resample while no plan is predicted to improve on the current pose
+            pushes = self._model_pushes(agent, block) + self._sample_pushes(agent, block, error)
+            for push in pushes:
+                targets = _stroke(push)
+                if push.needs_approach:
+                    targets = self._approach(agent, push.start, block) + targets
+                plans.append((self._score(targets, sim_state, error), len(plans), targets))
+            if min(p[0] for p in plans) < error:
+                break
         plans.sort(key=lambda p: p[:2])
         best = plans[0][0]
         margin = self.tie_margin * min(1.0, error / 20.0)
         tied = [p for p in plans if p[0] <= best + margin]
         self._queue = list(tied[int(self._rng.integers(len(tied)))][2])
+
+    def _model_pushes(self, agent: np.ndarray, block: np.ndarray) -> list[_Push]:
+        """Pushes that the contact model of `_model_corrections` says correct the pose best."""
+        rng = self._rng
+        residual, depth, starts, inward = _model_corrections(block)
+        usable = np.all((starts > _LOW) & (starts < _HIGH), axis=1) & (depth > 0.3)
+        noisy = residual + rng.uniform(0, 1.0, len(residual))
+        order = [i for i in np.argsort(noisy) if usable[i]]
+        pushes = []
+        for i in order[: self.n_candidates // 3]:
+            length = 4.0 + depth[i] * float(rng.uniform(0.6, 1.1))
+            peak = self._speed * (2.5 + 9.0 * min(1.0, depth[i] / 40.0))
+            needs_approach = float(np.linalg.norm(starts[i] - agent)) > 3.0
+            pushes.append(_Push(starts[i], inward[i], length, peak, needs_approach))
+        return pushes
 
     def _sample_pushes(self, agent: np.ndarray, block: np.ndarray, error: float) -> list[_Push]:
         rng = self._rng
@@ -171,8 +194,13 @@ class PushTExpert:
             pushes.append(_Push(start, direction, length, peak, needs_approach))
         return pushes
 
-    def _score(self, targets: list[np.ndarray], sim_state: np.ndarray, error: float) -> float:
-        """Pose error after executing ``targets`` in the planner, plus a cost per step."""
+    def _score(
+        self,
+        targets: list[np.ndarray],
+        sim_state: np.ndarray,
+        error: float,
+    ) -> float:
+        """Pose error after executing ``targets`` from ``sim_state``, plus a cost per step."""
         planner = self._planner
         planner.set_state(sim_state)
         for k, target in enumerate(targets):
@@ -240,12 +268,84 @@ class PushTExpert:
 
 
 # --- geometry helpers -------------------------------------------------------------------------
+def _model_corrections(block: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Best single push at every outline grid point under a quasi-static frictionless model.
+
+    A push of depth ``d`` along the inward normal ``u`` at lever arm ``r`` (from the centre of
+    gravity) moves the block by ``d k u / m`` and turns it by ``d k (r x u) / I``, with
+    ``k = 1 / (1/m + (r x u)^2 / I)``. The depth that minimises the remaining weighted pose
+    error has a closed form.
+
+    Args:
+        block: ``(3,)`` block pose (origin px, angle rad).
+
+    Returns:
+        ``(residual, depth, starts, inward)``: per grid point the predicted pose error after the
+        push (px-equivalent), the depth (px), the agent start point ``(G, 2)`` 4 px clear of
+        contact, and the push direction ``(G, 2)``.
+    """
+    cog = tee_to_world(_COG_LOCAL[None], block[:2], block[2])[0]
+    need_p = _GOAL_COG - cog
+    need_a = (GOAL_POSE[2] - block[2] + math.pi) % (2 * math.pi) - math.pi
+    points = tee_to_world(_GRID_POINTS, block[:2], block[2])
+    c, s = math.cos(block[2]), math.sin(block[2])
+    inward = -_GRID_NORMALS @ np.array([[c, s], [-s, c]])
+    lever = points - cog
+    cross = lever[:, 0] * inward[:, 1] - lever[:, 1] * inward[:, 0]
+    k = 1.0 / (1.0 / BLOCK_MASS + cross**2 / _BLOCK_MOMENT)
+    move = inward * (k / BLOCK_MASS)[:, None]
+    turn = k * cross / _BLOCK_MOMENT
+    w2 = _ANGLE_WEIGHT**2
+    depth = (move @ need_p + w2 * turn * need_a) / (np.sum(move**2, axis=1) + w2 * turn**2)
+    depth = np.clip(depth, 0.0, 120.0)
+    left = need_p - depth[:, None] * move
+    residual = np.hypot(left[:, 0], left[:, 1]) + _ANGLE_WEIGHT * np.abs(need_a - depth * turn)
+    starts = points - inward * (AGENT_RADIUS + 4.0)
+    return residual, depth, starts, inward
+
+
+# --- geometry helpers -------------------------------------------------------------------------
+def _model_corrections(block: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Best single push at every outline grid point under a quasi-static frictionless model.
+
+    A push of depth ``d`` along the inward normal ``u`` at lever arm ``r`` (from the centre of
+    gravity) moves the block by ``d k u / m`` and turns it by ``d k (r x u) / I``, with
+    ``k = 1 / (1/m + (r x u)^2 / I)``. The depth that minimises the remaining weighted pose
+    error has a closed form.
+
+    Args:
+        block: ``(3,)`` block pose (origin px, angle rad).
+
+    Returns:
+        ``(residual, depth, starts, inward)``: per grid point the predicted pose error after the
+        push (px-equivalent), the depth (px), the agent start point ``(G, 2)`` 4 px clear of
+        contact, and the push direction ``(G, 2)``.
+    """
+    cog = tee_to_world(_COG_LOCAL[None], block[:2], block[2])[0]
+    need_p = _GOAL_COG - cog
+    need_a = (GOAL_POSE[2] - block[2] + math.pi) % (2 * math.pi) - math.pi
+    points = tee_to_world(_GRID_POINTS, block[:2], block[2])
+    c, s = math.cos(block[2]), math.sin(block[2])
+    inward = -_GRID_NORMALS @ np.array([[c, s], [-s, c]])
+    lever = points - cog
+    cross = lever[:, 0] * inward[:, 1] - lever[:, 1] * inward[:, 0]
+    k = 1.0 / (1.0 / BLOCK_MASS + cross**2 / _BLOCK_MOMENT)
+    move = inward * (k / BLOCK_MASS)[:, None]
+    turn = k * cross / _BLOCK_MOMENT
+    w2 = _ANGLE_WEIGHT**2
+    depth = (move @ need_p + w2 * turn * need_a) / (np.sum(move**2, axis=1) + w2 * turn**2)
+    depth = np.clip(depth, 0.0, 120.0)
+    left = need_p - depth[:, None] * move
+    residual = np.hypot(left[:, 0], left[:, 1]) + _ANGLE_WEIGHT * np.abs(need_a - depth * turn)
+    starts = points - inward * (AGENT_RADIUS + 4.0)
+    return residual, depth, starts, inward
+
+
 def _pose_error(block_pose: np.ndarray) -> float:
     """Centre-of-gravity distance (px) plus `_ANGLE_WEIGHT` times the wrapped angle error (rad)."""
     cog = tee_to_world(_COG_LOCAL[None], block_pose[:2], block_pose[2])[0]
-    goal_cog = tee_to_world(_COG_LOCAL[None], GOAL_POSE[:2], GOAL_POSE[2])[0]
     angle = (block_pose[2] - GOAL_POSE[2] + math.pi) % (2 * math.pi) - math.pi
-    return float(np.linalg.norm(cog - goal_cog) + _ANGLE_WEIGHT * abs(angle))
+    return float(np.linalg.norm(cog - _GOAL_COG) + _ANGLE_WEIGHT * abs(angle))
 
 
 def _rotate(v: np.ndarray, angle: float) -> np.ndarray:
@@ -261,7 +361,7 @@ def _world_to_local(p: np.ndarray, block: np.ndarray) -> np.ndarray:
     return _rotate(p - block[:2], -float(block[2]))
 
 
-_EDGES = [(TEE_OUTLINE[i], TEE_OUTLINE[(i + 1) % len(TEE_OUTLINE)]) for i in range(len(TEE_OUTLINE))]
+_EDGES = list(zip(TEE_OUTLINE, np.roll(TEE_OUTLINE, -1, axis=0)))
 _EDGE_LENGTHS = np.array([np.linalg.norm(b - a) for a, b in _EDGES])
 
 
@@ -273,6 +373,22 @@ def _outward_normal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 _NORMALS = [_outward_normal(a, b) for a, b in _EDGES]
+
+
+def _outline_grid(spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ``spacing`` px along each edge (kept clear of corners) and their normals."""
+    points, normals = [], []
+    for (a, b), normal, length in zip(_EDGES, _NORMALS, _EDGE_LENGTHS):
+        n = max(1, int(length // spacing))
+        margin = min(0.45, 6.0 / length)
+        for t in np.linspace(margin, 1 - margin, n):
+            points.append(a + t * (b - a))
+            normals.append(normal)
+    return np.array(points), np.array(normals)
+
+
+_GRID_POINTS, _GRID_NORMALS = _outline_grid(5.0)
+_GOAL_COG = tee_to_world(_COG_LOCAL[None], GOAL_POSE[:2], GOAL_POSE[2])[0]
 
 
 def _sample_outline_point(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -38,7 +38,7 @@ def uniform_knots(
 def uniform_bspline_basis(x: Tensor, grid: Tensor, spline_order: int) -> Tensor:
     """All ``G + k`` B-spline bases of a uniform extended grid, evaluated in closed form.
 
-    Equals the Cox–de Boor recursion with half-open order-0 intervals ``[g_m, g_{m+1})``
+    Equals the Cox-de Boor recursion with half-open order-0 intervals ``[g_m, g_{m+1})``
     (so every basis is 0 outside ``[g_0, g_{G+2k})``). Instead of recursing over the whole grid,
     each ``x`` is located in its knot interval ``i`` and the ``k + 1`` non-zero bases there are
     evaluated from the local coordinate ``u in [0, 1)`` with the uniform recursion

@@ -1,9 +1,9 @@
 """GroupRational: KAT's group-wise rational activation (eq. (10) of the KAN Policy paper)."""
 
 import torch
-from torch import Tensor, nn
-
+import torch.nn.functional as F
 from kan_policy.modules.lazy_compile import LazyCompiled
+from torch import Tensor, nn
 
 FORMULAS = ("paper", "kat_kernel")
 INIT_MODES = ("identity", "gelu", "swish")
@@ -14,68 +14,178 @@ INIT_MODES = ("identity", "gelu", "swish")
 # The fit targets are exact (erf) GELU and swish x * sigmoid(x).
 FITTED_INITS: dict[str, dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] = {
     "paper": {
-        "gelu": ((0.0,), (0.0,)),
-        "swish": ((0.0,), (0.0,)),
+        # max |R - GELU| on [-3, 3]: 9.4e-4
+        "gelu": (
+            (-0.0004224345921, 0.5, 0.4026827924, 0.07366796998, -0.01294750096, -0.003739554527),
+            (-1.323468769e-09, -0.1473359388, -3.035887201e-10, 0.007479109082),
+        ),
+        # max |R - swish|: 1.2e-6
+        "swish": (
+            (3.253571338e-07, 0.5, 0.2499973668, 0.05326533991, 0.005802643027, 0.0002751473304),
+            (-8.793615605e-11, 0.1065306799, -8.529299555e-12, 0.0005502946614),
+        ),
     },
     "kat_kernel": {
-        "gelu": ((0.0,), (0.0,)),
-        "swish": ((0.0,), (0.0,)),
+        # max |R - GELU|: 3.1e-3
+        "gelu": (
+            (
+                -0.0009009010885,
+                0.5002345402,
+                0.4069403826,
+                0.1084613925,
+                0.01066576733,
+                4.86062627e-4,
+            ),
+            (0.006690795407, 0.2059593718, 0.005804883505, -4.228876061e-19),
+        ),
+        # max |R - swish|: 8.8e-7
+        "swish": (
+            (
+                4.584266308e-07,
+                0.5000000643,
+                0.2499967046,
+                0.05325084618,
+                0.005795950832,
+                2.74263028e-4,
+            ),
+            (-1.827870118e-07, 0.1065016271, 1.085258652e-10, 0.0005485281149),
+        ),
     },
 }
 
 
-def _abs_unit_subgradient(u: Tensor) -> Tensor:
-    """``|u|`` whose autograd derivative at exactly 0 is +1 (a valid subgradient) instead of 0.
+def _sign_unit_at_zero(u: Tensor) -> Tensor:
+    """``sign(u)`` with ``sign(0) := +1``: the subgradient of ``|u|`` used at exactly 0.
 
-    With ``d|u|/du (0) = 0`` an all-zero denominator (the identity init) would never receive a
-    gradient; the value of ``|u|`` is unchanged, so the function stays exact.
+    With autograd's ``d|u|/du (0) = 0`` an all-zero denominator (the identity init) would never
+    receive a gradient; ``|u|`` itself is unchanged, so the function stays exact.
     """
-    return u * torch.where(u >= 0, 1.0, -1.0).to(u.dtype)
+    return torch.where(u >= 0, 1.0, -1.0).to(u.dtype)
 
 
-def _safe_input_bound(dtype: torch.dtype, max_power: int) -> float:
-    """Largest ``|x|`` whose powers up to ``max_power`` leave head-room below the dtype's max."""
-    return float(torch.finfo(dtype).max) ** (1.0 / (max_power + 1))
+def _safe_input_bound(x: Tensor, numerator: Tensor, denominator: Tensor) -> float:
+    """Largest ``|x|`` whose powers up to ``max(m, n)`` leave head-room below the dtype's max."""
+    max_power = max(numerator.shape[1] - 1, denominator.shape[1])
+    return float(torch.finfo(x.dtype).max) ** (1.0 / (max_power + 1))
+
+
+def _horner(coeffs: Tensor, x: Tensor) -> Tensor:
+    """``sum_i coeffs[:, i] x^i`` per group; coeffs (g, c), x (M, g, D)."""
+    out = coeffs[:, -1:]
+    for i in range(coeffs.shape[1] - 2, -1, -1):
+        out = out * x + coeffs[:, i : i + 1]
+    return out
+
+
+def _derivative_coeffs(coeffs: Tensor) -> Tensor:
+    """Coefficients of the derivative of ``sum_i coeffs[:, i] x^i``; shape (g, c - 1)."""
+    powers = torch.arange(1, coeffs.shape[1], device=coeffs.device, dtype=coeffs.dtype)
+    return coeffs[:, 1:] * powers
+
+
+def _rational_terms(
+    x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """Clamped input, the power base, numerator value, ``Q`` inner value and denominator."""
+    bound = _safe_input_bound(x, numerator, denominator)
+    xc = x.clamp(-bound, bound)
+    if kat_kernel:
+        base = xc.abs()
+        q_inner = _horner(denominator.abs(), base) * base
+        den = 1.0 + q_inner
+    else:
+        base = xc
+        q_inner = _horner(denominator, base) * base
+        den = 1.0 + q_inner.abs()
+    return xc, base, _horner(numerator, xc), q_inner, den
+
+
+def _rational_forward(
+    x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool
+) -> Tensor:
+    _, _, p, _, den = _rational_terms(x, numerator, denominator, kat_kernel)
+    return p / den
+
+
+def _power_sums(weights: Tensor, base: Tensor, count: int, first_power: int) -> Tensor:
+    """Per-group ``sum_{M, D} weights * base^j`` for ``count`` powers from ``first_power``."""
+    term = weights if first_power == 0 else weights * base
+    sums = []
+    for j in range(count):
+        if j > 0:
+            term = term * base
+        # Column sums over M first keep the inner (g, D) block vectorised when compiled.
+        sums.append(term.sum(0).sum(-1))
+    return torch.stack(sums, dim=-1)
+
+
+def _rational_backward(
+    x: Tensor, grad: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool
+) -> tuple[Tensor, Tensor, Tensor]:
+    xc, base, p, q_inner, den = _rational_terms(x, numerator, denominator, kat_kernel)
+    dp = _horner(_derivative_coeffs(numerator), xc)
+    if kat_kernel:
+        dden = _horner(_derivative_coeffs(F.pad(denominator.abs(), (1, 0))), base) * torch.sign(xc)
+        den_sign = None
+    else:
+        den_sign = _sign_unit_at_zero(q_inner)
+        dden = _horner(_derivative_coeffs(F.pad(denominator, (1, 0))), base) * den_sign
+    w = grad / den
+    y = p / den
+    inside = x.abs() <= _safe_input_bound(x, numerator, denominator)
+    dx = w * (dp - y * dden) * inside
+    grad_num = _power_sums(w, xc, numerator.shape[1], 0)
+    v = -w * y if kat_kernel else -w * y * den_sign
+    grad_den = _power_sums(v, base, denominator.shape[1], 1)
+    if kat_kernel:
+        grad_den = grad_den * _sign_unit_at_zero(denominator)
+    return dx, grad_num, grad_den
+
+
+_RATIONAL_FORWARD = LazyCompiled(_rational_forward)
+_RATIONAL_BACKWARD = LazyCompiled(_rational_backward)
+
+
+class _GroupRationalFunction(torch.autograd.Function):
+    """Group rational on ``(M, g, D)`` with an analytic backward (one fused pass when compiled)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool) -> Tensor:
+        ctx.save_for_backward(x, numerator, denominator)
+        ctx.kat_kernel = kat_kernel
+        return _RATIONAL_FORWARD(x, numerator, denominator, kat_kernel)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
+        x, numerator, denominator = ctx.saved_tensors
+        dx, grad_num, grad_den = _RATIONAL_BACKWARD(
+            x, grad.contiguous(), numerator, denominator, ctx.kat_kernel
+        )
+        return dx, grad_num, grad_den, None
 
 
 def group_rational_function(
     x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool
 ) -> Tensor:
-    """Evaluate the group rational ``P(x) / Q(x)`` (eager reference of :class:`GroupRational`).
+    """The group rational ``R(x)`` in plain differentiable torch ops (the reference formula).
+
+    Same values as :class:`GroupRational` (which adds a fused analytic backward); usable with
+    any autograd mode (e.g. ``torch.func.jacfwd`` in the init-fitting script). Note that here
+    autograd's ``d|u|/du (0) = 0`` applies.
 
     Args:
-        x: Inputs, channels last, shape ``(..., C)`` with ``C % g == 0``; float32 or float64.
+        x: Inputs, channels last, shape ``(..., C)`` with ``C % g == 0``.
         numerator: ``a_0 .. a_m`` per group, shape ``(g, m + 1)``.
         denominator: ``b_1 .. b_n`` per group, shape ``(g, n)``.
         kat_kernel: ``Q = 1 + sum_j |b_j| |x|^j`` if true, else ``Q = 1 + |sum_j b_j x^j|``.
 
     Returns:
-        ``R(x)``, shape of ``x``. Inputs are clamped to ``±finfo.max ** (1 / (max(m, n) + 1))``
-        (about 2.6e6 in float32 for order (5, 4)) so that no power overflows.
+        ``R(x)``, shape of ``x``.
     """
-    groups, num_a = numerator.shape
-    num_b = denominator.shape[1]
-    bound = _safe_input_bound(x.dtype, max(num_a - 1, num_b))
-    xg = x.reshape(*x.shape[:-1], groups, x.shape[-1] // groups).clamp(-bound, bound)
-    a = numerator.unsqueeze(-1)
-    p = a[:, num_a - 1]
-    for i in range(num_a - 2, -1, -1):
-        p = p * xg + a[:, i]
-    if kat_kernel:
-        b = _abs_unit_subgradient(denominator).unsqueeze(-1)
-        base = xg.abs()
-    else:
-        b = denominator.unsqueeze(-1)
-        base = xg
-    q = b[:, num_b - 1]
-    for j in range(num_b - 2, -1, -1):
-        q = q * base + b[:, j]
-    q = q * base
-    den = 1.0 + (q if kat_kernel else _abs_unit_subgradient(q))
-    return (p / den).reshape(x.shape)
-
-
-_GROUP_RATIONAL = LazyCompiled(group_rational_function)
+    groups = numerator.shape[0]
+    xg = x.reshape(-1, groups, x.shape[-1] // groups)
+    return _rational_forward(xg, numerator, denominator, kat_kernel).reshape(x.shape)
 
 
 def initial_coefficients(
@@ -177,15 +287,18 @@ class GroupRational(nn.Module):
                 f"got {tuple(x.shape)}"
             )
         compute_dtype = torch.promote_types(x.dtype, torch.float32)
-        out = _GROUP_RATIONAL(
-            x.to(compute_dtype),
+        groups = self.num_groups
+        xg = x.to(compute_dtype).reshape(-1, groups, x.shape[-1] // groups).contiguous()
+        out = _GroupRationalFunction.apply(
+            xg,
             self.numerator.to(compute_dtype),
             self.denominator.to(compute_dtype),
             self.formula == "kat_kernel",
         )
-        return out.to(x.dtype)
+        return out.reshape(x.shape).to(x.dtype)
 
     def extra_repr(self) -> str:
+        """Constructor settings shown by ``print(module)``."""
         return (
             f"num_groups={self.num_groups}, order={self.order}, init={self.init!r}, "
             f"formula={self.formula!r}"

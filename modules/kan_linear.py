@@ -1,14 +1,13 @@
-"""KANLinear: a Kolmogorov–Arnold layer with B-spline edge functions (efficient-kan layout)."""
+"""KANLinear: a Kolmogorov-Arnold layer with B-spline edge functions (efficient-kan layout)."""
 
 import math
 from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from kan_policy.modules.bspline import uniform_bspline_basis, uniform_knots
 from kan_policy.modules.lazy_compile import LazyCompiled
+from torch import Tensor, nn
 
 
 def _kan_linear_forward(
@@ -42,14 +41,16 @@ def _check_grid_range(grid_range: object) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in grid_range)  # type: ignore[union-attr]
     except (TypeError, ValueError):
-        raise ValueError(f"grid_range must be a pair (lo, hi) of floats, got {grid_range!r}") from None
+        raise ValueError(
+            f"grid_range must be a pair (lo, hi) of floats, got {grid_range!r}"
+        ) from None
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"grid_range must be finite with lo < hi, got {grid_range!r}")
     return lo, hi
 
 
 class KANLinear(nn.Module):
-    r"""Kolmogorov–Arnold layer: a learnable B-spline function on every input-output edge.
+    r"""Kolmogorov-Arnold layer: a learnable B-spline function on every input-output edge.
 
     Implements, for ``x`` of shape ``(..., in)``,
 
@@ -61,7 +62,7 @@ class KANLinear(nn.Module):
     KAN Policy paper (``G`` intervals on ``grid_range``, extended by ``k`` knots on each side).
     Parameter names, shapes and initialisation follow efficient-kan, so its state dicts load
     (with ``bias=False`` strictly; efficient-kan has no bias). The basis is evaluated in closed
-    form (exact w.r.t. Cox–de Boor, see :func:`~kan_policy.modules.bspline.uniform_bspline_basis`)
+    form (exact w.r.t. Cox-de Boor, see :func:`~kan_policy.modules.bspline.uniform_bspline_basis`)
     and both branches run as ONE matmul ``[act(x) | B(x)] @ [W_base | W_spline * scaler]^T``;
     in float32 that kernel is ``torch.compile``-d on first use (see
     :mod:`kan_policy.modules.lazy_compile`). Grids must stay uniform, so there is no
@@ -229,6 +230,7 @@ class KANLinear(nn.Module):
         return regularize_activation * activation_loss + regularize_entropy * entropy_loss
 
     def extra_repr(self) -> str:
+        """Constructor settings shown by ``print(module)``."""
         return (
             f"in_features={self.in_features}, out_features={self.out_features}, "
             f"bias={self.bias is not None}, grid_size={self.grid_size}, "

@@ -79,8 +79,8 @@ class LazyCompiled:
         if not self.uses_compiled(x):
             return self.eager(x, *args)
         if self._compiled is None:
-            dynamo_config = torch._dynamo.config
-            dynamo_config.recompile_limit = max(dynamo_config.recompile_limit, self._recompile_limit)
+            config = torch._dynamo.config
+            config.recompile_limit = max(config.recompile_limit, self._recompile_limit)
             self._compiled = torch.compile(self.eager, **self._compile_kwargs)
         try:
             return self._compiled(x, *args)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import hydra
 from config_schema import register_schema
@@ -14,7 +15,11 @@ def hydra_main(config_name: str) -> Callable[[], None]:
     """The ``main`` of a recipe whose config is ``recipes/configs/<config_name>.yaml``."""
     register_schema()
 
-    @hydra.main(version_base="1.3", config_path="configs", config_name=config_name)
+    # Absolute: Hydra resolves a relative path against this module only when it is __main__,
+    # and looks for a ``configs`` package otherwise.
+    config_dir = str(Path(__file__).resolve().parent / "configs")
+
+    @hydra.main(version_base="1.3", config_path=config_dir, config_name=config_name)
     def main(cfg: DictConfig) -> None:
         run(cfg)
 

@@ -11,22 +11,18 @@ import os
 from pathlib import Path
 from typing import Any
 
+import kan_policy.envs
 import torch
 import torch.distributed as dist
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torchrl.data.datasets import load_dataset
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 
-import kan_policy.envs
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.evaluation.metrics import TrajectoryMetricSettings
-from kan_policy.agents.policy_config import DiffusionPolicyConfig
-from kan_policy.envs.dataset_catalog import dataset_name
-
-#: Push-T smoothness-metric settings: positions in px; v_ε = 1 px/s; speed gate 5 px/s.
-PUSHT_METRIC_SETTINGS = TrajectoryMetricSettings(length_unit="px", speed_epsilon=1.0, min_speed=5.0)
 PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
 
 # Short names the paper uses for the variants.
@@ -74,6 +70,7 @@ def make_demonstrations(cfg: DictConfig) -> tuple[TensorDict, dict[str, Any]]:
     Returns:
         ``(rows [N] with observation/action/episode, dataset metadata)``.
     """
+    register_kp_datasets()  # the "kp:" prefix of load_dataset (kan_policy.envs does not do it)
     dataset = load_dataset(
         f"kp:{dataset_name(cfg.env)}",
         root=cfg.data.root or None,

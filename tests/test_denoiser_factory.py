@@ -1,4 +1,5 @@
 import dataclasses
+import functools
 
 import pytest
 import torch
@@ -20,10 +21,14 @@ PUSHT = {"action_dim": 2, "obs_dim": 20, "n_obs_steps": 2, "horizon": 16}
 
 
 @pytest.fixture(autouse=True)
-def _eager_kan():
-    previous = set_compile_enabled(False)
+def _eager_single_thread():
+    # Eager KAN kernels (no compile wait) and one thread: tiny models on the shared 2-core
+    # machine run far slower with two contending OpenMP threads.
+    previous, threads = set_compile_enabled(False), torch.get_num_threads()
+    torch.set_num_threads(1)
     yield
     set_compile_enabled(previous)
+    torch.set_num_threads(threads)
 
 
 # Independent parameter arithmetic (layer formulas, not the modules).
@@ -44,8 +49,11 @@ def _group_kan(i, hidden, o, groups, numerator=6, denominator=4):
     return _linear(i, hidden) + _linear(hidden, o) + 2 * groups * (numerator + denominator)
 
 
-def _meta_model(name, preset):
-    with torch.device("meta"):
+@functools.cache
+def _model(name, preset):
+    # KANLinear fits its initial spline weights with lstsq, which the meta device cannot run.
+    device = "cpu" if name in ("kp_c", "dp_t_kanlinear") else "meta"
+    with torch.device(device):
         return make_denoiser(name, preset=preset, **PUSHT)
 
 
@@ -68,22 +76,22 @@ def test_cpu_presets_build_and_run(name):
 
 def test_paper_parameter_counts_match_originals():
     # Diffusion Policy's numbers (measured on the original code).
-    assert count_parameters(_meta_model("dp_c", "paper")) == 65_783_298
-    assert count_parameters(_meta_model("dp_c", "cpu")) == 5_412_162
-    assert count_parameters(_meta_model("dp_t", "paper")) == 8_965_122
+    assert count_parameters(_model("dp_c", "paper")) == 65_783_298
+    assert count_parameters(_model("dp_c", "cpu")) == 5_412_162
+    assert count_parameters(_model("dp_t", "paper")) == 8_965_122
 
 
 @pytest.mark.parametrize("preset", ["paper", "cpu"])
 def test_head_variant_counts_follow_layer_arithmetic(preset):
-    dp_c = count_parameters(_meta_model("dp_c", preset))
-    assert count_parameters(_meta_model("dp_c_groupkan", preset)) == dp_c + _group_kan(2, 2, 2, 2)
+    dp_c = count_parameters(_model("dp_c", preset))
+    assert count_parameters(_model("dp_c_groupkan", preset)) == dp_c + _group_kan(2, 2, 2, 2)
     n_emb = PRESETS["dp_t"][preset]["n_emb"]
-    dp_t = count_parameters(_meta_model("dp_t", preset))
+    dp_t = count_parameters(_model("dp_t", preset))
     linear_head = _linear(n_emb, 2)
-    assert count_parameters(_meta_model("kp_t", preset)) == (
+    assert count_parameters(_model("kp_t", preset)) == (
         dp_t - linear_head + _group_kan(n_emb, n_emb, 2, 8)
     )
-    assert count_parameters(_meta_model("dp_t_kanlinear", preset)) == (
+    assert count_parameters(_model("dp_t_kanlinear", preset)) == (
         dp_t - linear_head + _kan_linear(n_emb, 2, grid=5, order=3)
     )
 
@@ -103,7 +111,7 @@ def test_kp_c_count_follows_layer_arithmetic(preset):
         return _linear(i * 3, o) + 2 * o
 
     def emb_kan_block(d):
-        return 2 * d + _kan_linear(d, d) + _linear(cond, 2 * d)
+        return 2 * d + _kan_linear(d, d, bias=False) + _linear(cond, 2 * d)
 
     core = (
         patch_embed(c, e1)
@@ -116,7 +124,7 @@ def test_kp_c_count_follows_layer_arithmetic(preset):
         + _res_block(2 * e1, c, cond)
         + _linear(c * 4, c)
     )
-    kp_c = _meta_model("kp_c", preset)
+    kp_c = _model("kp_c", preset)
     assert count_parameters(kp_c) == count_parameters(dp_c_same_widths) - mid + core
 
 

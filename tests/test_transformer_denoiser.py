@@ -13,10 +13,14 @@ TRANSFORMERS = ["dp_t", "kp_t", "dp_t_kanlinear"]
 
 
 @pytest.fixture(autouse=True)
-def _eager_kan():
-    previous = set_compile_enabled(False)
+def _eager_single_thread():
+    # Eager KAN kernels (no compile wait) and one thread: tiny models on the shared 2-core
+    # machine run far slower with two contending OpenMP threads.
+    previous, threads = set_compile_enabled(False), torch.get_num_threads()
+    torch.set_num_threads(1)
     yield
     set_compile_enabled(previous)
+    torch.set_num_threads(threads)
 
 
 def _inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):

@@ -10,7 +10,6 @@ Usage: ``python recipes/benchmarks/fit_rational_inits.py``
 
 import torch
 import torch.nn.functional as F
-
 from kan_policy.modules.group_rational import FORMULAS, group_rational_function
 
 TARGETS = {"gelu": F.gelu, "swish": F.silu}
@@ -39,7 +38,7 @@ def _levenberg_marquardt(
     damping = 1e-3
     cost = residual(params).square().sum()
     for _ in range(steps):
-        jac = torch.func.jacrev(residual)(params)
+        jac = torch.func.jacfwd(residual)(params)
         r = residual(params)
         hess = jac.T @ jac
         grad = jac.T @ r

@@ -1,0 +1,90 @@
+"""The figures and videos of an evaluation folder (Push-T): paths over the arena, bars, MP4s."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
+from kan_policy.agents.evaluation.protocol import ProtocolResult, evaluate_protocol
+from kan_policy.agents.evaluation.records import EpisodeRecord
+from kan_policy.agents.evaluation.video import write_mp4
+from kan_policy.envs.pusht import GOAL_POSE, TEE_OUTLINE, tee_to_world
+
+PUSHT_VIDEO_FPS = 10.0  # the control rate, so videos play in real time
+BAR_METRICS = ("success", "execution_time", "curvature")
+
+
+def pusht_goal_outline() -> np.ndarray:
+    """The goal pose's T outline ``(8, 2)`` in world px."""
+    return tee_to_world(TEE_OUTLINE, GOAL_POSE[:2], float(GOAL_POSE[2]))
+
+
+def write_trajectory_figure(
+    records_by_method: Mapping[str, Sequence[EpisodeRecord]], path: Path, max_episodes: int = 4
+) -> Path:
+    """Agent paths of the first episodes over the Push-T arena, colour = local curvature.
+
+    Args:
+        records_by_method: Panel title → records with positions (one panel each, side by side).
+        path: Output PNG.
+        max_episodes: Episodes drawn per panel.
+
+    Returns:
+        The path written.
+    """
+    return plot_trajectories(
+        records_by_method,
+        path,
+        max_episodes=max_episodes,
+        goal=pusht_goal_outline(),
+        invert_y=True,  # Push-T uses image coordinates (y down), as its renders
+    )
+
+
+def write_checkpoint_bars(
+    records_by_method: Mapping[str, Sequence[EpisodeRecord]],
+    path: Path,
+    metrics: Sequence[str] = BAR_METRICS,
+) -> Path:
+    """Bar charts of episode means per checkpoint (one checkpoint per method, so no error bars).
+
+    Args:
+        records_by_method: Bar label → records of ONE checkpoint.
+        path: Output PNG.
+        metrics: Metrics drawn, one panel each.
+
+    Returns:
+        The path written.
+    """
+    summary: dict[str, ProtocolResult] = {}
+    for method, records in records_by_method.items():
+        (result,) = evaluate_protocol(records, "last").values()
+        summary[method] = result
+    return plot_metric_bars(summary, path, metrics)
+
+
+def write_protocol_bars(
+    results: Mapping[tuple[str, str], ProtocolResult],
+    path: Path,
+    metrics: Sequence[str] = BAR_METRICS,
+) -> Path:
+    """Bar charts (mean ± std over training seeds) of protocol results, one bar per variant."""
+    return plot_metric_bars({variant: r for (_, variant), r in results.items()}, path, metrics)
+
+
+def write_videos(videos: Mapping[int, np.ndarray], directory: Path) -> list[Path]:
+    """``directory/episode_<seed>.mp4`` for every rendered episode.
+
+    Args:
+        videos: Seed → RGB frames ``(T, H, W, 3)`` uint8.
+        directory: Output folder.
+
+    Returns:
+        The files written, by seed.
+    """
+    return [
+        write_mp4(frames, directory / f"episode_{seed}.mp4", fps=PUSHT_VIDEO_FPS)
+        for seed, frames in sorted(videos.items())
+    ]

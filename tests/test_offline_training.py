@@ -1,0 +1,132 @@
+"""The offline Trainer and its hooks on tiny synthetic demonstrations (every variant)."""
+
+import math
+import os
+import signal
+
+import pytest
+import torch
+from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.modules.denoiser_factory import DENOISERS
+from tiny_training import (
+    fixed_batch_loss,
+    make_tiny_run,
+    synthetic_demonstrations,
+)
+from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
+from torchrl.record.loggers import CSVLogger
+
+pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
+
+ROWS = synthetic_demonstrations()
+
+
+def _flat_params(module):
+    return torch.cat([p.detach().flatten() for p in module.parameters()]).clone()
+
+
+@pytest.mark.parametrize("variant", DENOISERS)
+def test_loss_decreases_within_a_few_dozen_steps(variant):
+    # 60 steps: the DP-C + Group-KAN ablation (a width-2 GELU-rational head) learns slowest.
+    run = make_tiny_run(variant, ROWS, steps=60, lr=3e-3, batch_size=32)
+    before = fixed_batch_loss(run.policy, ROWS)
+    run.trainer.train()
+    after = fixed_batch_loss(run.policy, ROWS)
+    assert run.trainer.collected_frames == 60
+    assert after < 0.85 * before, (before, after)
+    # The EMA copy, which evaluation uses, has learned too.
+    assert fixed_batch_loss(run.ema.module, ROWS) < 0.9 * before
+
+
+def test_learning_rate_warms_up_then_follows_a_cosine():
+    steps, warmup, lr = 10, 3, 1e-3
+    run = make_tiny_run("dp_t", ROWS, steps=steps, lr=lr, warmup_steps=warmup)
+    used = []
+
+    def record_lr(batch):
+        used.append(run.optimizer.param_groups[0]["lr"])  # the lr of the step about to run
+        return batch
+
+    run.trainer.register_op("process_optim_batch", record_lr)
+    run.trainer.train()
+    expected = [lr * k / warmup for k in range(warmup)] + [
+        lr * 0.5 * (1 + math.cos(math.pi * (k - warmup) / (steps - warmup)))
+        for k in range(warmup, steps)
+    ]
+    assert used == pytest.approx(expected, abs=1e-12)
+    assert run.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_ema_hook_averages_with_diffusion_policy_decay():
+    run = make_tiny_run("kp_t", ROWS, steps=8)
+    history = []
+    run.trainer.register_op("post_optim", lambda: history.append(_flat_params(run.policy)))
+    run.trainer.train()
+    assert len(history) == 8
+    # DP's EMAModel: update n (0-based) uses decay 0 for n < 2, else min(1 - n ** -0.75, 0.9999).
+    average = None
+    for n, weights in enumerate(history):
+        decay = 0.0 if n < 2 else min(1 - n**-0.75, 0.9999)
+        average = weights.clone() if average is None else decay * average + (1 - decay) * weights
+    ema_weights = _flat_params(run.ema.module)
+    torch.testing.assert_close(ema_weights, average, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(ema_weights, history[-1])
+    assert run.ema.num_updates == 8
+
+
+def test_sigint_stops_at_a_step_boundary_and_leaves_a_resumable_checkpoint(tmp_path):
+    run = make_tiny_run("kp_c", ROWS, steps=20, run_dir=tmp_path, checkpoint_interval=1000)
+
+    def ctrl_c_at_step_3():
+        if run.trainer.collected_frames == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    run.trainer.register_op("post_steps", ctrl_c_at_step_3)
+    with run.trainer.stop_on_signal():
+        run.trainer.train()
+    assert run.trainer.collected_frames == 3
+    path = resolve_checkpoint_path(tmp_path / "checkpoints")
+    assert Checkpoint.manifest(path)["metadata"]["collected_frames"] == 3
+
+    resumed = make_tiny_run("kp_c", ROWS, steps=20, run_dir=tmp_path, checkpoint_interval=1000)
+    resumed.trainer.load_from_file(tmp_path / "checkpoints")
+    assert resumed.trainer.collected_frames == 3
+    for ours, theirs in zip(resumed.policy.state_dict().values(), run.policy.state_dict().values()):
+        assert torch.equal(ours, theirs)
+    resumed.trainer.train()
+    assert resumed.trainer.collected_frames == 20
+
+
+@pytest.mark.parametrize("variant", ["kp_c", "kp_t"])
+def test_snapshots_hold_the_ema_policy(tmp_path, variant):
+    run = make_tiny_run(variant, ROWS, steps=6, run_dir=tmp_path, eval_interval=3)
+    run.trainer.train()
+    snapshots = sorted(p.name for p in (tmp_path / "snapshots").iterdir())
+    assert snapshots == ["last.ckpt", "step_0000003.ckpt", "step_0000006.ckpt"]
+
+    policy, metadata = load_policy_snapshot(
+        tmp_path / "snapshots" / "last.ckpt", expected_denoiser=variant
+    )
+    assert metadata["info"]["step"] == 6
+    expected = run.ema.module.state_dict()
+    assert policy.state_dict().keys() == expected.keys()
+    for key, value in policy.state_dict().items():
+        assert torch.equal(value, expected[key]), key
+    # Same seed, same chunk: the snapshot samples exactly as the in-memory EMA policy.
+    obs = ROWS["observation"][:2].unsqueeze(0)
+    run.ema.module.eval()
+    chunks = []
+    for model in (policy, run.ema.module):
+        model.set_sampling_seed(7)
+        chunks.append(model(obs)[1])
+    torch.testing.assert_close(chunks[0], chunks[1], rtol=0, atol=0)
+
+
+def test_logger_receives_loss_and_throughput(tmp_path):
+    logger = CSVLogger(exp_name="train", log_dir=str(tmp_path))
+    run = make_tiny_run("dp_t", ROWS, steps=6, logger=logger, log_interval=1)
+    run.trainer.train()
+    scalars = {p.stem: p for p in tmp_path.rglob("*.csv")}
+    assert {"loss_diffusion", "samples_per_s"} <= set(scalars), sorted(scalars)
+    losses = [float(line.split(",")[1]) for line in scalars["loss_diffusion"].read_text().split()]
+    assert losses and all(math.isfinite(v) and v > 0 for v in losses)

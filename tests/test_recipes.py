@@ -1,0 +1,181 @@
+"""The offline recipes as a user runs them: subprocesses with tiny overrides, and their errors."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.envs.dataset_catalog import dataset_name
+from kan_policy.envs.demo_dataset import EPISODE_COLUMNS, concat_episodes, write_dataset
+
+REPO = Path(__file__).resolve().parents[1]
+RECIPES = REPO / "recipes"
+ENV_ID = "KP/PushTKeypoints-v0"  # the recipes' default env
+OBS_DIM = 20  # 9 keypoints (x, y) + agent (x, y), px
+
+#: Tiny widths per variant (``+model.overrides.*``), valid for horizon 8.
+TINY_MODEL_OVERRIDES = {
+    "kp_c": ["down_dims=[16,32]", "embed_dims=[32,16,24]", "diffusion_step_embed_dim=16"],
+    "dp_c": ["down_dims=[16,32]", "diffusion_step_embed_dim=16"],
+    "kp_t": ["n_layer=1", "n_emb=32", "head_num_groups=4"],
+    "dp_t": ["n_layer=1", "n_emb=32"],
+}
+
+
+def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0):
+    """A dataset in the on-disk format of the expert demos (no simulation: milliseconds)."""
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for _ in range(n_episodes):
+        walk = 256 + np.cumsum(rng.normal(0, 4, size=(length + 1, OBS_DIM)), axis=0)
+        episodes.append(
+            {
+                "observation": walk[:-1],
+                "next.observation": walk[1:],
+                "action": walk[1:, -2:],
+                "state": np.concatenate([walk[:-1, -2:], walk[:-1, :2], np.zeros((length, 1))], 1),
+                "next.reward": np.zeros((length, 1)),
+                "next.terminated": np.zeros((length, 1), dtype=bool),
+                "next.truncated": np.zeros((length, 1), dtype=bool),
+                "next.coverage": np.zeros(length),
+                "next.is_success": np.zeros(length, dtype=bool),
+                "next.agent_pos": walk[1:, -2:],
+            }
+        )
+    assert set(episodes[0]) == set(EPISODE_COLUMNS)
+    metadata = {"env_id": ENV_ID, "source": "expert"}
+    write_dataset(concat_episodes(episodes), metadata, Path(root) / dataset_name(ENV_ID))
+
+
+def _recipe_command(variant, run_dir, data_root, *extra):
+    overrides = [f"+model.overrides.{item}" for item in TINY_MODEL_OVERRIDES[variant]]
+    return [
+        sys.executable,
+        str(RECIPES / f"{variant}_offline.py"),
+        f"run_dir={run_dir}",
+        f"data.root={data_root}",
+        "data.generate=false",
+        "threads=1",
+        "policy.horizon=8",
+        "policy.n_action_steps=4",
+        "policy.num_inference_steps=2",
+        "train.steps=4",
+        "train.batch_size=8",
+        "train.checkpoint_interval=2",
+        "train.progress_bar=false",
+        "optim.warmup_steps=1",
+        "eval.episodes=2",
+        "eval.num_envs=2",
+        "eval.max_steps=20",
+        "eval.during_training_episodes=0",
+        *overrides,
+        *extra,
+    ]
+
+
+def _run(command, cwd, timeout=300):
+    env = {**os.environ, "KAN_POLICY_COMPILE": "0", "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        command, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+@pytest.fixture(scope="module")
+def data_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("datasets")
+    _write_synthetic_pusht_dataset(root)
+    return root
+
+
+@pytest.fixture(scope="module")
+def kp_c_run(tmp_path_factory, data_root):
+    run_dir = tmp_path_factory.mktemp("kp_c_run")
+    result = _run(_recipe_command("kp_c", run_dir, data_root), cwd=run_dir)
+    return result, run_dir
+
+
+def _assert_trained_and_evaluated(result, run_dir, variant, label):
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert f"{label} (cpu):" in result.stdout and "parameters" in result.stdout
+    records = json.loads((run_dir / "eval" / "results.json").read_text())["records"]
+    assert [r["seed"] for r in records] == [100000, 100001]
+    assert (run_dir / "checkpoints" / "checkpoint-000000000004").is_dir()
+    policy, metadata = load_policy_snapshot(
+        run_dir / "snapshots" / "last.ckpt", expected_env_id=ENV_ID, expected_denoiser=variant
+    )
+    assert metadata["info"]["step"] == 4
+    assert policy.config.horizon == 8
+
+
+def test_kp_c_recipe_trains_evaluates_and_checkpoints(kp_c_run):
+    result, run_dir = kp_c_run
+    _assert_trained_and_evaluated(result, run_dir, "kp_c", "KP-C")
+    assert (run_dir / "eval" / "summary.json").is_file()
+
+
+def test_snapshot_of_another_variant_is_refused(kp_c_run):
+    _, run_dir = kp_c_run
+    with pytest.raises(ValueError, match="holds variant 'kp_c', not 'dp_c'"):
+        load_policy_snapshot(run_dir / "snapshots" / "last.ckpt", expected_denoiser="dp_c")
+
+
+def test_corrupt_snapshot_fails_with_a_clear_message(kp_c_run, tmp_path):
+    _, run_dir = kp_c_run
+    truncated = tmp_path / "truncated.ckpt"
+    data = (run_dir / "snapshots" / "last.ckpt").read_bytes()
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"truncated\.ckpt"):
+        load_policy_snapshot(truncated)
+    garbage = tmp_path / "garbage.ckpt"
+    garbage.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable kan-policy policy snapshot"):
+        load_policy_snapshot(garbage)
+
+
+def test_other_variant_in_a_used_run_dir_fails_before_training(kp_c_run, data_root, tmp_path):
+    _, kp_c_dir = kp_c_run
+    run_dir = tmp_path / "run"
+    shutil.copytree(kp_c_dir / "checkpoints", run_dir / "checkpoints")
+    result = _run(_recipe_command("dp_c", run_dir, data_root), cwd=tmp_path)
+    assert result.returncode != 0
+    assert "different config" in result.stderr and "'model'" in result.stderr, result.stderr[-2000:]
+    assert not (run_dir / "snapshots").exists()
+
+
+def test_misspelled_key_fails_fast(tmp_path):
+    command = [sys.executable, str(RECIPES / "kp_c_offline.py"), "train.stpes=4"]
+    result = _run(command, cwd=tmp_path, timeout=120)
+    assert result.returncode != 0
+    assert "stpes" in result.stderr, result.stderr[-2000:]
+    assert not any(tmp_path.iterdir())  # nothing was written
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("variant", "label"), [("dp_c", "DP-C"), ("kp_t", "KP-T"), ("dp_t", "DP-T")]
+)
+def test_other_recipes_train_evaluate_and_checkpoint(variant, label, data_root, tmp_path):
+    result = _run(_recipe_command(variant, tmp_path, data_root), cwd=tmp_path)
+    _assert_trained_and_evaluated(result, tmp_path, variant, label)
+
+
+@pytest.mark.slow
+def test_kp_c_recipe_under_torchrun_with_two_processes(data_root, tmp_path):
+    command = _recipe_command("kp_c", tmp_path, data_root)
+    torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2"]
+    result = _run([*torchrun, *command[1:]], cwd=tmp_path)
+    _assert_trained_and_evaluated(result, tmp_path, "kp_c", "KP-C")
+
+
+@pytest.mark.slow
+def test_kp_c_recipe_generates_missing_demonstrations(tmp_path):
+    command = _recipe_command("kp_c", tmp_path / "run", tmp_path / "data")
+    command = [c for c in command if c != "data.generate=false"]
+    result = _run([*command, "data.episodes=1", "data.workers=1"], cwd=tmp_path)
+    _assert_trained_and_evaluated(result, tmp_path / "run", "kp_c", "KP-C")
+    assert (tmp_path / "data" / dataset_name(ENV_ID) / "metadata.json").is_file()
