@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from tensordict.nn import TensorDictModule
 from torchrl.modules import MultiStepActorWrapper
+
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
 
 OBS_HISTORY_KEY = "obs_history"
 

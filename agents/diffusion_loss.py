@@ -6,12 +6,13 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import torch
-from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
-from kan_policy.agents.normalizer import LinearNormalizer
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.objectives import LossModule
+
+from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
+from kan_policy.agents.normalizer import LinearNormalizer
 
 REDUCTIONS = ("mean", "sum")
 

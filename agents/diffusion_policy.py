@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import torch
+from torch import Tensor, nn
+
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.modules.denoiser_factory import make_denoiser
-from torch import Tensor, nn
 
 OBSERVATION = "observation"
 ACTION = "action"

@@ -18,9 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.policy_checkpoint import save_policy_snapshot
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
@@ -28,6 +25,11 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import Logger
 from torchrl.trainers import LRSchedulerHook, Trainer, TrainerHookBase
 from torchrl.trainers.trainers import DefaultOptimizationStepper
+from typing_extensions import override
+
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.ema import EMAModel
+from kan_policy.agents.policy_checkpoint import save_policy_snapshot
 
 EvaluateFn = Callable[[DiffusionPolicy], Mapping[str, float]]
 
@@ -81,18 +83,22 @@ class WindowBatchHook(TrainerHookBase):
         self.device = torch.device(device)
 
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        """Ignore the stand-in batch; return ``[B, H]`` windows on the training device."""
         return self.buffer.sample().to(self.device)
 
+    @override
     def state_dict(self) -> dict[str, Any]:
         return {
             "generator": self.generator.get_state(),
             "sampler": self.buffer.sampler.state_dict(),
         }
 
+    @override
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.generator.set_state(state_dict["generator"])
         self.buffer.sampler.load_state_dict(state_dict["sampler"])
 
+    @override
     def register(self, trainer: Trainer, name: str = "window_sampler") -> None:
         trainer.register_op("process_optim_batch", self)
         trainer.register_module(name, self)
@@ -104,12 +110,15 @@ class GeneratorHook(TrainerHookBase):
     def __init__(self, generator: torch.Generator) -> None:
         self.generator = generator
 
+    @override
     def state_dict(self) -> dict[str, Any]:
         return {"generator": self.generator.get_state()}
 
+    @override
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.generator.set_state(state_dict["generator"])
 
+    @override
     def register(self, trainer: Trainer, name: str = "loss_generator") -> None:
         trainer.register_module(name, self)
 
@@ -127,20 +136,36 @@ class EMAHook(TrainerHookBase):
         self.ema = ema
 
     def __call__(self) -> None:
+        """One EMA update with the weights after the latest optimiser step."""
         self.ema.update(self.policy)
 
+    @override
     def state_dict(self) -> dict[str, Any]:
         return self.ema.state_dict()
 
+    @override
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.ema.load_state_dict(state_dict)
 
+    @override
     def register(self, trainer: Trainer, name: str = "ema") -> None:
         trainer.register_op("post_optim", self)
         trainer.register_module(name, self)
 
 
-class ProgressLogHook(TrainerHookBase):
+class _StatelessHook(TrainerHookBase):
+    """A hook with nothing to checkpoint."""
+
+    @override
+    def state_dict(self) -> dict[str, Any]:
+        return {}
+
+    @override
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        pass
+
+
+class ProgressLogHook(_StatelessHook):
     """``post_optim_complete_log``: loss and samples/s for the progress bar and the logger."""
 
     def __init__(self, batch_size: int) -> None:
@@ -149,6 +174,7 @@ class ProgressLogHook(TrainerHookBase):
         self._rate = 0.0
 
     def __call__(self, optim_steps: int, average_losses: TensorDictBase | None) -> dict[str, Any]:
+        """Scalars to log after an optimisation step (shown in the progress bar)."""
         now = time.perf_counter()
         if self._last_time is not None:
             rate = self.batch_size / max(now - self._last_time, 1e-9)
@@ -159,18 +185,13 @@ class ProgressLogHook(TrainerHookBase):
             out["train/loss"] = float(average_losses["loss_diffusion"])
         return out
 
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        pass
-
+    @override
     def register(self, trainer: Trainer, name: str = "progress") -> None:
         trainer.register_op("post_optim_complete_log", self)
 
 
-class EvaluationHook(TrainerHookBase):
-    """``post_steps``: every ``interval`` steps (and at the end) snapshot and evaluate the EMA policy.
+class EvaluationHook(_StatelessHook):
+    """``post_steps``: every ``interval`` steps (and at the end) snapshot and evaluate the EMA.
 
     Snapshots go to ``snapshot_dir/step_{step:07d}.ckpt`` (plus ``last.ckpt``) so the paper's
     protocol can select checkpoints later; the evaluation results are stored in their metadata
@@ -207,6 +228,7 @@ class EvaluationHook(TrainerHookBase):
         self.last_results: dict[str, float] = {}
 
     def __call__(self) -> None:
+        """Snapshot and evaluate if the current step is due."""
         step = self.trainer.collected_frames
         due = step == self.total_steps or (self.interval > 0 and step % self.interval == 0)
         if not due:
@@ -229,12 +251,7 @@ class EvaluationHook(TrainerHookBase):
         save_policy_snapshot(policy, self.snapshot_dir / f"step_{step:07d}.ckpt", info=info)
         save_policy_snapshot(policy, self.snapshot_dir / "last.ckpt", info=info)
 
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        pass
-
+    @override
     def register(self, trainer: Trainer, name: str = "evaluation") -> None:
         trainer.register_op("post_steps", self)
 

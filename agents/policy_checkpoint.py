@@ -13,9 +13,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torchrl.checkpoint import Checkpoint, CheckpointError
+
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
-from torchrl.checkpoint import Checkpoint, CheckpointError
 
 SNAPSHOT_FORMAT_VERSION = 1
 _METADATA_KEY = "kan_policy"

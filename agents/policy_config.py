@@ -15,8 +15,8 @@ class DiffusionPolicyConfig:
     """Everything that defines a diffusion policy's computation, independent of training.
 
     Args:
-        denoiser: Variant name, one of ``kan_policy.modules.DENOISERS`` (``dp_c``, ``kp_c``, ``dp_t``,
-            ``kp_t``, ``dp_c_groupkan``, ``dp_t_kanlinear``).
+        denoiser: Variant name, one of ``kan_policy.modules.denoiser_factory.DENOISERS``
+            (``dp_c``, ``kp_c``, ``dp_t``, ``kp_t``, ``dp_c_groupkan``, ``dp_t_kanlinear``).
         preset: Size preset of the denoiser, ``"cpu"`` or ``"paper"``.
         obs_dim: Observation size Do of one frame.
         action_dim: Action size A.
@@ -62,8 +62,8 @@ class DiffusionPolicyConfig:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
             raise ValueError(
-                f"num_inference_steps must be in [1, num_train_timesteps={self.num_train_timesteps}],"
-                f" got {self.num_inference_steps}"
+                f"num_inference_steps must be in [1, num_train_timesteps="
+                f"{self.num_train_timesteps}], got {self.num_inference_steps}"
             )
         object.__setattr__(self, "denoiser_overrides", dict(self.denoiser_overrides))
 

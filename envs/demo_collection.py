@@ -33,8 +33,9 @@ from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
-from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 from tqdm.auto import tqdm
+
+from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 
 EPISODE_SEED_STRIDE = 1_000_000
 STAGING_SUFFIX = ".staging"

@@ -39,10 +39,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
 from tensordict import TensorDict
 from torchrl.data.datasets.common import BaseDatasetExperienceReplay
 from torchrl.data.replay_buffers import ImmutableDatasetWriter, TensorStorage
+
+from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
 
 DATASET_FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"

@@ -12,6 +12,7 @@ import shapely
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import EzPickle
+
 from kan_policy.envs.pusht_keypoints import farthest_point_keypoints
 
 _arbiter_count = pymunk._chipmunk_cffi.lib.cpArbiterGetCount

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pymunk
 import shapely
+
 from kan_policy.envs.pusht import (
     AGENT_RADIUS,
     BLOCK_MASS,

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+
 from kan_policy.envs.pusht import WORKSPACE_SIZE
 
 # DP's pygame colour names, as RGB.

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import zarr
+
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 from kan_policy.envs.demo_dataset import concat_episodes, write_dataset
 from kan_policy.envs.pusht import SUCCESS_THRESHOLD, block_goal_coverage

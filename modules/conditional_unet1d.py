@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+from torch import nn
+
 from kan_policy.modules.denoiser_inputs import check_denoiser_inputs
 from kan_policy.modules.unet_blocks import (
     ConditionalResidualBlock1D,
@@ -14,7 +16,6 @@ from kan_policy.modules.unet_blocks import (
     Upsample1d,
 )
 from kan_policy.modules.unet_cores import ResidualMidCore
-from torch import nn
 
 CoreBuilder = Callable[[int, int], nn.Module]
 """``core_builder(dim, cond_dim)`` builds ``(x (B, dim, L), cond (B, cond_dim)) -> (B, dim, L)``."""

@@ -16,12 +16,13 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Literal
 
+from torch import nn
+
 from kan_policy.modules.conditional_unet1d import ConditionalUnet1D
 from kan_policy.modules.group_kan import GroupKAN
 from kan_policy.modules.kan_linear import KANLinear
 from kan_policy.modules.transformer_denoiser import TransformerDenoiser
 from kan_policy.modules.unet_cores import EmbKANCore
-from torch import nn
 
 DENOISERS = ("dp_c", "kp_c", "dp_t", "kp_t", "dp_c_groupkan", "dp_t_kanlinear")
 PRESET_NAMES = ("paper", "cpu")

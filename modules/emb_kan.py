@@ -2,8 +2,9 @@
 
 import math
 
-from kan_policy.modules.kan_linear import KANLinear
 from torch import Tensor, nn
+
+from kan_policy.modules.kan_linear import KANLinear
 
 
 class OverlapPatchEmbed1d(nn.Module):

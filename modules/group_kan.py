@@ -1,7 +1,8 @@
 """GroupKAN: KAT's Group-KAN MLP block (eq. (8) of the KAN Policy paper)."""
 
-from kan_policy.modules.group_rational import GroupRational
 from torch import Tensor, nn
+
+from kan_policy.modules.group_rational import GroupRational
 
 
 class GroupKAN(nn.Module):

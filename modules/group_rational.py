@@ -2,8 +2,9 @@
 
 import torch
 import torch.nn.functional as F
-from kan_policy.modules.lazy_compile import LazyCompiled
 from torch import Tensor, nn
+
+from kan_policy.modules.lazy_compile import LazyCompiled
 
 FORMULAS = ("paper", "kat_kernel")
 INIT_MODES = ("identity", "gelu", "swish")

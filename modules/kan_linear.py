@@ -5,9 +5,10 @@ from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
+from torch import Tensor, nn
+
 from kan_policy.modules.bspline import uniform_bspline_basis, uniform_knots
 from kan_policy.modules.lazy_compile import LazyCompiled
-from torch import Tensor, nn
 
 
 def _kan_linear_forward(

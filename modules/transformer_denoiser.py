@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+from torch import nn
+
 from kan_policy.modules.denoiser_inputs import check_denoiser_inputs
 from kan_policy.modules.kan_linear import KANLinear
 from kan_policy.modules.unet_blocks import SinusoidalPosEmb
-from torch import nn
 
 HeadBuilder = Callable[[int, int], nn.Module]
 """``head_builder(n_emb, output_dim)`` returns a module ``(B, T, n_emb) -> (B, T, output_dim)``."""

@@ -8,10 +8,11 @@ to features of the same shape ``(B, C, L)``; ``ConditionalUnet1D`` builds one th
 from __future__ import annotations
 
 import torch
-from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock
-from kan_policy.modules.unet_blocks import ConditionalResidualBlock1D, Upsample1d
 from torch import nn
 from torch.nn import functional as F
+
+from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock
+from kan_policy.modules.unet_blocks import ConditionalResidualBlock1D, Upsample1d
 
 
 class ResidualMidCore(nn.Module):

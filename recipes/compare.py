@@ -35,6 +35,18 @@ from evaluate import non_negative_int, positive_int
 from evaluation_reports import write_protocol_bars, write_trajectory_figure
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
+from offline_recipe import run
+from offline_setup import VARIANT_LABELS, make_demonstrations
+from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
+from snapshot_evaluation import (
+    EvaluationSettings,
+    ResultsFolder,
+    evaluate_snapshot,
+    load_snapshot,
+    set_threads,
+)
+
 from kan_policy.agents.evaluation.protocol import (
     HEADLINE_RULE,
     SELECTION_RULES,
@@ -50,17 +62,6 @@ from kan_policy.agents.evaluation.records import (
     load_records_json,
     save_records_csv,
     save_records_json,
-)
-from offline_recipe import run
-from offline_setup import VARIANT_LABELS
-from omegaconf import DictConfig
-from omegaconf.errors import OmegaConfBaseException
-from snapshot_evaluation import (
-    EvaluationSettings,
-    ResultsFolder,
-    evaluate_snapshot,
-    load_snapshot,
-    set_threads,
 )
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -394,12 +395,23 @@ def protocol_json(
     return payload
 
 
-def describe_settings(plan: ComparisonPlan, cfg: DictConfig, clock: WallClock) -> list[str]:
+def describe_demonstrations(cfg: DictConfig) -> str:
+    """What the runs were trained on, read back from the dataset they used."""
+    rows, metadata = make_demonstrations(cfg)
+    episodes = int(torch.unique(rows["episode"]).numel())
+    used = cfg.data.max_train_episodes or episodes
+    return (
+        f"{episodes} demonstrations ({rows.shape[0]} frames, source "
+        f"{metadata.get('source', 'unknown')!r}) of which the first {used} train every run"
+    )
+
+
+def describe_settings(
+    plan: ComparisonPlan, cfg: DictConfig, clock: WallClock, demonstrations: str
+) -> list[str]:
     """Markdown lines stating data, budget, seeds, test protocol and wall time of the table."""
     return [
-        f"- Task: {cfg.env}; demonstrations: `kp:` scripted-expert dataset "
-        f"(data.episodes={cfg.data.episodes}, collect_seed={cfg.data.collect_seed}), "
-        "the same for every run.",
+        f"- Task: {cfg.env}; data: {demonstrations}.",
         f"- Budget: {cfg.train.steps} steps, batch {cfg.train.batch_size}, preset "
         f"`{plan.preset}`, training seeds {', '.join(map(str, plan.seeds))}; "
         f"{plan.snapshots} snapshots per run (every {cfg.train.eval_interval} steps, EMA "
@@ -599,7 +611,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         clock.save(clock_path)
-    settings_lines = describe_settings(plan, next(iter(configs.values())), clock)
+    first = next(iter(configs.values()))
+    settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
     methods = [VARIANT_LABELS[v] for v in plan.variants]
     text = write_comparison(
         records, plan.out, methods=methods, top_k=plan.top_k, settings_lines=settings_lines

@@ -152,6 +152,8 @@ def validate(cfg: Any) -> None:
     if len(cfg.optim.betas) != 2 or not all(0 <= b < 1 for b in cfg.optim.betas):
         raise ValueError(f"optim.betas must be two numbers in [0, 1), got {list(cfg.optim.betas)}")
     if cfg.logger.backend not in ("csv", "tensorboard", ""):
-        raise ValueError(f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}")
+        raise ValueError(
+            f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
+        )
     if cfg.eval.start_seed < 0:
         raise ValueError(f"eval.start_seed must be >= 0, got {cfg.eval.start_seed}")

@@ -1,4 +1,4 @@
-"""DP-C: Diffusion Policy's ConditionalUnet1D (the CNN baseline of KAN Policy), trained offline.
+"""DP-C, Diffusion Policy's ConditionalUnet1D (the KAN Policy CNN baseline), offline.
 
 With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
 ``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.

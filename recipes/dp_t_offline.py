@@ -1,4 +1,4 @@
-"""DP-T: Diffusion Policy's TransformerForDiffusion (the transformer baseline of KAN Policy), trained offline.
+"""DP-T, Diffusion Policy's TransformerForDiffusion (the KAN Policy transformer baseline), offline.
 
 With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
 ``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.

@@ -24,7 +24,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from evaluation_reports import write_checkpoint_bars, write_trajectory_figure, write_videos
-from kan_policy.agents.evaluation.summary_table import format_results_table
 from snapshot_evaluation import (
     SUPPORTED_ENV_IDS,
     EvaluationSettings,
@@ -35,6 +34,8 @@ from snapshot_evaluation import (
     resolve_snapshot_path,
     set_threads,
 )
+
+from kan_policy.agents.evaluation.summary_table import format_results_table
 
 
 def positive_int(text: str) -> int:

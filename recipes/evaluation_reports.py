@@ -6,6 +6,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+
 from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
 from kan_policy.agents.evaluation.protocol import ProtocolResult, evaluate_protocol
 from kan_policy.agents.evaluation.records import EpisodeRecord

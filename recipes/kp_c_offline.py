@@ -1,4 +1,4 @@
-"""KP-C: Diffusion Policy's 1-D U-Net with Emb-KAN stages at its core (KAN Policy, Fig. 2), trained offline.
+"""KP-C, Diffusion Policy's 1-D U-Net with Emb-KAN stages at its core (paper Fig. 2), offline.
 
 With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
 ``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.

@@ -1,4 +1,4 @@
-"""KP-T: Diffusion Policy's transformer denoiser with a Group-KAN output head (KAN Policy), trained offline.
+"""KP-T, Diffusion Policy's transformer denoiser with a Group-KAN output head, offline.
 
 With no arguments: generates the Push-T scripted-expert demonstrations if missing, trains the
 ``cpu`` preset, evaluates the EMA policy on Diffusion Policy's 50 test seeds and prints a table.

@@ -14,16 +14,6 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 from config_schema import validate
-from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
-from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
-from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
-from kan_policy.agents.evaluation.summary_table import format_results_table
-from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
-from kan_policy.agents.window_sampler import make_window_buffer
-from kan_policy.modules.denoiser_factory import count_parameters
 from offline_setup import (
     PUSHT_CONTROL_DT,
     VARIANT_LABELS,
@@ -41,6 +31,17 @@ from offline_setup import (
 from omegaconf import DictConfig
 from torch.nn.parallel import DistributedDataParallel
 from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
+
+from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.ema import EMAModel
+from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
+from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
+from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
+from kan_policy.agents.evaluation.summary_table import format_results_table
+from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
+from kan_policy.agents.window_sampler import make_window_buffer
+from kan_policy.modules.denoiser_factory import count_parameters
 
 
 def run(cfg: DictConfig) -> dict | None:
@@ -210,7 +211,9 @@ def _resume_point(checkpoint_dir: Path, identity: dict, resume: bool) -> Path | 
     stored = Checkpoint.manifest(path).get("metadata", {}).get("kan_policy_run")
     if stored != identity:
         changed = sorted(
-            key for key in set(identity) | set(stored or {}) if (stored or {}).get(key) != identity.get(key)
+            key
+            for key in set(identity) | set(stored or {})
+            if (stored or {}).get(key) != identity.get(key)
         )
         raise ValueError(
             f"{checkpoint_dir} holds a run with a different config (differs in {changed}); "

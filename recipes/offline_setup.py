@@ -11,17 +11,18 @@ import os
 from pathlib import Path
 from typing import Any
 
-import kan_policy.envs
 import torch
 import torch.distributed as dist
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.policy_config import DiffusionPolicyConfig
-from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torchrl.data.datasets import load_dataset
 from torchrl.envs import EnvBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
+
+import kan_policy.envs
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 
 PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
 

@@ -18,9 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import kan_policy.envs
 import numpy as np
 import torch
+from offline_setup import VARIANT_LABELS, env_dims
+from torchrl.envs import EnvBase
+
+import kan_policy.envs
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.records import (
@@ -31,8 +34,6 @@ from kan_policy.agents.evaluation.records import (
 )
 from kan_policy.agents.evaluation.rollout import EnvFactory, EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
-from offline_setup import VARIANT_LABELS, env_dims
-from torchrl.envs import EnvBase
 
 #: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
 SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")

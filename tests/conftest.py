@@ -1,5 +1,6 @@
 import pytest
 import torch
+
 from kan_policy.modules.lazy_compile import set_compile_enabled
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from kan_policy.agents.evaluation.records import EpisodeRecord, load_records_json
 
 REPO = Path(__file__).resolve().parents[1]

@@ -4,8 +4,9 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from tiny_training import make_tiny_run, synthetic_demonstrations
+
+from kan_policy.modules.lazy_compile import set_compile_enabled
 
 WORLD_SIZE = 2
 STEPS = 4

@@ -8,10 +8,12 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import kan_policy.envs  # noqa: F401
 import numpy as np
 import pytest
 import torch
+from torchrl.data.datasets import load_dataset
+
+import kan_policy.envs  # noqa: F401
 from kan_policy.envs import demo_collection
 from kan_policy.envs.dataset_catalog import (
     dataset_name,
@@ -21,7 +23,6 @@ from kan_policy.envs.dataset_catalog import (
 )
 from kan_policy.envs.demo_collection import PolicySpec, attempt_seed, collect_demos
 from kan_policy.envs.demo_dataset import CorruptDatasetError, read_dataset
-from torchrl.data.datasets import load_dataset
 
 register_kp_datasets()
 

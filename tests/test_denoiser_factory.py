@@ -3,6 +3,7 @@ import functools
 
 import pytest
 import torch
+
 from kan_policy.modules.conditional_unet1d import ConditionalUnet1D
 from kan_policy.modules.denoiser_factory import (
     DENOISERS,

@@ -1,10 +1,11 @@
 import pytest
 import torch
+from tensordict import TensorDict
+from torch import nn
+
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
-from tensordict import TensorDict
-from torch import nn
 
 B, H, A, DO, TO = 6, 8, 2, 3, 2
 

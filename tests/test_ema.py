@@ -1,7 +1,8 @@
 import pytest
 import torch
-from kan_policy.agents.ema import EMAModel, ema_decay
 from torch import nn
+
+from kan_policy.agents.ema import EMAModel, ema_decay
 
 
 def dp_decay(optimization_step, power=0.75, inv_gamma=1.0, max_value=0.9999):

@@ -2,10 +2,11 @@ import math
 
 import pytest
 import torch
-from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock, OverlapPatchEmbed1d
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
+
+from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock, OverlapPatchEmbed1d
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 

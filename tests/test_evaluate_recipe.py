@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import pytest
 import torch
+
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.records import load_records_json, save_records_json
 from kan_policy.agents.policy_checkpoint import save_policy_snapshot

@@ -1,10 +1,11 @@
 import pytest
 import torch
-from kan_policy.modules.group_rational import GroupRational, rational_param_groups
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
+
+from kan_policy.modules.group_rational import GroupRational, rational_param_groups
+from kan_policy.modules.lazy_compile import set_compile_enabled
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 

@@ -2,12 +2,13 @@ import math
 
 import pytest
 import torch
-from kan_policy.modules.kan_linear import KANLinear
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import MLP
+
+from kan_policy.modules.kan_linear import KANLinear
+from kan_policy.modules.lazy_compile import set_compile_enabled
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 

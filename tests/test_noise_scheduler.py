@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 import torch
+
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 
 

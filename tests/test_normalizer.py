@@ -2,8 +2,9 @@ import io
 
 import pytest
 import torch
-from kan_policy.agents.normalizer import LinearNormalizer
 from torch import nn
+
+from kan_policy.agents.normalizer import LinearNormalizer
 
 
 def toy_data():

@@ -6,8 +6,6 @@ import signal
 
 import pytest
 import torch
-from kan_policy.agents.policy_checkpoint import load_policy_snapshot
-from kan_policy.modules.denoiser_factory import DENOISERS
 from tiny_training import (
     fixed_batch_loss,
     make_tiny_run,
@@ -15,6 +13,9 @@ from tiny_training import (
 )
 from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
 from torchrl.record.loggers import CSVLogger
+
+from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.modules.denoiser_factory import DENOISERS
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 

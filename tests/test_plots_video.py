@@ -5,6 +5,7 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+
 from kan_policy.agents.evaluation import metrics as m
 from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
 from kan_policy.agents.evaluation.protocol import evaluate_protocol

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from kan_policy.agents.evaluation.protocol import (
     evaluate_protocol,
     relative_improvement,

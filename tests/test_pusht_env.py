@@ -8,13 +8,14 @@ import sys
 import warnings
 
 import gymnasium as gym
-import kan_policy.envs  # noqa: F401  (registers the ids)
 import numpy as np
 import pymunk
 import pytest
 import shapely
 from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env, data_equivalence
+
+import kan_policy.envs  # noqa: F401  (registers the ids)
 from kan_policy.envs import pusht
 from kan_policy.envs.pusht import PushTEnv
 

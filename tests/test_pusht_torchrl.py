@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 import torch
-from kan_policy.envs import make_env
-from kan_policy.envs.torchrl_env import OBS_HISTORY_KEY
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
+
+from kan_policy.envs import make_env
+from kan_policy.envs.torchrl_env import OBS_HISTORY_KEY
 
 INFO_KEYS = ("coverage", "is_success", "agent_pos", "block_pose")
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.envs.dataset_catalog import dataset_name
 from kan_policy.envs.demo_dataset import EPISODE_COLUMNS, concat_episodes, write_dataset

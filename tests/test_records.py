@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from kan_policy.agents.evaluation import metrics as m
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,

@@ -1,12 +1,13 @@
 import pytest
 import torch
+from torch import nn
+
 from kan_policy.modules.denoiser_factory import count_parameters, make_denoiser
 from kan_policy.modules.group_kan import GroupKAN
 from kan_policy.modules.group_rational import GroupRational
 from kan_policy.modules.kan_linear import KANLinear
 from kan_policy.modules.lazy_compile import set_compile_enabled
 from kan_policy.modules.transformer_denoiser import TransformerDenoiser
-from torch import nn
 
 TINY = {"n_layer": 2, "n_head": 2, "n_emb": 16}
 TRANSFORMERS = ["dp_t", "kp_t", "dp_t_kanlinear"]

@@ -2,6 +2,8 @@ import math
 
 import pytest
 import torch
+from torch import nn
+
 from kan_policy.modules.conditional_unet1d import ConditionalUnet1D
 from kan_policy.modules.denoiser_factory import count_parameters, make_denoiser
 from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock
@@ -16,7 +18,6 @@ from kan_policy.modules.unet_blocks import (
     Upsample1d,
 )
 from kan_policy.modules.unet_cores import EmbKANCore, ResidualMidCore
-from torch import nn
 
 # Tiny widths: fast, but every structural feature (3 levels, FiLM, Emb-KAN stages) is present.
 TINY_UNET = {"down_dims": (16, 32, 32), "diffusion_step_embed_dim": 16}

@@ -2,9 +2,10 @@ from collections import Counter
 
 import pytest
 import torch
-from kan_policy.agents.window_sampler import PaddedWindowSampler, make_window_buffer
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from kan_policy.agents.window_sampler import PaddedWindowSampler, make_window_buffer
 
 LENGTHS = (5, 9)
 HORIZON, N_OBS, N_ACT = 4, 2, 3  # pad_before = 1, pad_after = 2

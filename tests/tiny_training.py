@@ -12,16 +12,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.record.loggers import Logger
+from torchrl.trainers import Trainer
+
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.window_sampler import make_window_buffer
-from tensordict import TensorDict
-from torch import nn
-from torchrl.record.loggers import Logger
-from torchrl.trainers import Trainer
 
 OBS_DIM, ACTION_DIM = 5, 2
 HORIZON, N_OBS_STEPS, N_ACTION_STEPS = 8, 2, 4

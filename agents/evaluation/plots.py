@@ -11,14 +11,15 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
-from kan_policy.agents.evaluation.metrics import local_curvature
-from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
-from kan_policy.agents.evaluation.records import EpisodeRecord
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+
+from kan_policy.agents.evaluation.metrics import local_curvature
+from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
+from kan_policy.agents.evaluation.records import EpisodeRecord
 
 PUSHT_ARENA_EXTENT: tuple[float, float, float, float] = (0.0, 512.0, 0.0, 512.0)
 """Push-T arena ``(x_min, x_max, y_min, y_max)`` in pixels."""

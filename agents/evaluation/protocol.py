@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
 SelectionRule = Literal["top_k", "max", "last"]

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
+
 from kan_policy.agents.evaluation.metrics import (
     TrajectoryMetricSettings,
     as_positions_3d,
@@ -24,7 +26,6 @@ from kan_policy.agents.evaluation.metrics import (
     pusht_score,
     trajectory_metrics,
 )
-from numpy.typing import ArrayLike
 
 RECORDS_FORMAT = "kan_policy.episode_records"
 RECORDS_VERSION = 1

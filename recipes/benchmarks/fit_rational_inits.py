@@ -10,6 +10,7 @@ Usage: ``python recipes/benchmarks/fit_rational_inits.py``
 
 import torch
 import torch.nn.functional as F
+
 from kan_policy.modules.group_rational import FORMULAS, group_rational_function
 
 TARGETS = {"gelu": F.gelu, "swish": F.silu}

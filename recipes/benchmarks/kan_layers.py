@@ -18,9 +18,10 @@ from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
+from torch import nn
+
 from kan_policy.modules.group_rational import GroupRational
 from kan_policy.modules.kan_linear import KANLinear
-from torch import nn
 
 
 class EfficientKANReference(nn.Module):

@@ -18,8 +18,9 @@ import time
 from collections.abc import Callable
 
 import gymnasium as gym
-import kan_policy.envs  # noqa: F401  (registers KP/*)
 import numpy as np
+
+import kan_policy.envs  # noqa: F401  (registers KP/*)
 from kan_policy.envs.pusht import tee_to_world
 
 ENV_ID = "KP/PushT-v0"

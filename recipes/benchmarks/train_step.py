@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
+from tensordict import TensorDict
+
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
@@ -33,7 +35,6 @@ from kan_policy.agents.offline_training import make_optimizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.modules.denoiser_factory import DENOISERS, PRESETS, count_parameters
 from kan_policy.modules.lazy_compile import set_compile_enabled
-from tensordict import TensorDict
 
 OBS_DIM, ACTION_DIM = 20, 2  # KP/PushTKeypoints-v0
 HORIZON, N_OBS_STEPS, N_ACTION_STEPS = 16, 2, 8
