@@ -47,32 +47,38 @@ class _Push:
 class PushTExpert:
     """Scripted Push-T expert: look-ahead push selection, minimum-jerk motion, human-like variety.
 
-    How it works. The expert repeats a *decide, move, push* cycle until the block covers the goal:
+    How it works. The expert repeats a *decide, then execute open-loop* cycle:
 
-    1. **Decide.** It samples ``n_candidates`` pushes. A push is a start point just outside the
-       T (a point on a random edge, offset along the edge's outward normal), a direction (the
-       inward normal turned by up to ±35°) and a length that shrinks with the remaining pose
-       error. When the agent already touches the block, "continue from here" pushes are sampled
-       too. Each candidate is rolled out in a private copy of the physics (a second `PushTEnv`
-       restored with `set_state`, block at its true pose, agent resting at the start point),
-       exactly as it would be executed. The score is the block's remaining pose error,
-       ``|centre-of-gravity offset| (px) + 50 px/rad * |angle error|``, plus a small cost per
-       step the push and its approach take; a rollout that reaches success wins outright.
-       Among candidates within a small margin of the best one, it picks at random, so
-       episodes differ in which side and which edge the T is pushed from (multimodal data).
-    2. **Move.** To reach a start point that needs an approach, it plans a path around the T:
-       straight if that segment keeps clear of the T, otherwise along the T's outline inflated
-       by the agent radius, going around the shorter way (the longer way with some probability
-       when both are similar), shortcut where clear and corner-smoothed. The path is timed with
-       a minimum-jerk profile (bell-shaped speed, zero speed at both ends) and followed with a
-       little low-pass (Ornstein-Uhlenbeck) noise that fades to zero at both ends. It then
-       pauses one or two steps, as people do before a push.
-    3. **Push.** The push is a straight minimum-jerk stroke. Strokes get shorter and slower as
-       the error shrinks, which gives the final ~1-3 px / ~1-2 degree alignment that
-       coverage > 0.95 needs.
+    1. **Candidates.** About a third of the candidate pushes come from a quasi-static,
+       frictionless contact model (`_model_corrections`): for every point of a 5 px grid on the
+       T's outline it predicts, in closed form, how far a push along the inward normal should
+       go to best cancel the pose error, and keeps the points with the smallest predicted
+       residual (plus a little random jitter). The rest are random: a random outline point and
+       a direction within ±35° of its inward normal, with a length that shrinks with the
+       error; when the agent already touches the T, half of them "continue from here".
+    2. **Plans.** A candidate that starts away from the agent gets an approach path around the
+       T: straight if that keeps clear of the T, otherwise along the T's outline inflated by
+       the agent radius + 8 px, usually the shorter way round (the longer one with a
+       probability that grows as both become similar), shortcut where clear and
+       corner-smoothed (Chaikin). The path is timed with a minimum-jerk profile (bell-shaped
+       speed, zero at both ends) with a little Ornstein-Uhlenbeck (low-pass) noise that fades
+       out at both ends, followed by a 1-2 step pause. The push itself is a straight
+       minimum-jerk stroke plus one hold step.
+    3. **Look-ahead.** Every plan (approach + stroke) is executed in a private copy of the
+       physics (a second `PushTEnv` restored with `set_state` from the true simulator state),
+       so what is scored is what will happen. Score: the block's remaining pose error,
+       ``|centre-of-gravity offset| px + 110 px/rad * |angle error|`` (near the goal 1 px costs
+       ~2.7% coverage and 1 degree ~2.0%), plus a per-step cost that fades out near the goal;
+       a plan that reaches success (coverage > 0.95) wins outright. If no plan beats the
+       current pose, a fresh batch is drawn (up to 3 batches).
+    4. **Choice.** Among plans within ``tie_margin`` (scaled down near the goal) of the best
+       one it picks at random, so episodes differ in which side and which edge the T is pushed
+       from (multimodal data), then executes the chosen plan's targets one per step and
+       decides again.
 
-    Per-episode randomness (seeded by ``seed``): movement speed (±25%), pauses, candidate
-    sampling, near-tie choices and the path noise. No white noise is ever added per step.
+    Per-episode randomness (seeded by ``seed``): movement speed (0.8-1.25x), pauses, candidate
+    sampling, way round the T, near-tie choices and the path noise. No white noise is ever
+    added per step, and strokes are noise-free so the final alignment stays precise.
 
     The expert reads the privileged simulator state (``env.unwrapped.get_state()``), so it works
     for both observation types (``KP/PushT-v0`` and ``KP/PushTKeypoints-v0``).

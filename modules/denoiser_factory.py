@@ -172,7 +172,8 @@ class TransformerConfig:
         p_drop_attn: Transformer-layer dropout in [0, 1).
         causal_attn: Causal target and memory masks.
         n_cond_layers: Memory encoder layers (0 = MLP encoder).
-        head: ``"linear"``, ``"group_kan"`` (GroupKAN(n_emb, n_emb, A)) or ``"kan_linear"``.
+        head: ``"linear"``, ``"group_kan"`` (GroupKAN(n_emb, n_emb, A)) or ``"kan_linear"``
+            (KANLinear(n_emb, A) with efficient-kan's SiLU base activation).
         head_num_groups: Rational groups of a Group-KAN head; divides ``n_emb``.
         kan_grid_size: Grid intervals of a KANLinear head.
         kan_spline_order: Spline order of a KANLinear head.
@@ -248,7 +249,7 @@ _PRESET_TABLE = {
     "dp_c": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
     "kp_c": {
         "paper": {"down_dims": (256, 320, 512), "embed_dims": (512, 768, 1024)},
-        "cpu": {"down_dims": (64, 128, 256), "embed_dims": (256, 256, 384)},
+        "cpu": {"down_dims": (64, 128, 256), "embed_dims": (256, 64, 128)},
     },
     "dp_c_groupkan": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
     "dp_t": {"paper": _DP_T_PAPER, "cpu": _DP_T_CPU},

@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from offline_setup import VARIANT_LABELS, env_dims
+from offline_setup import PUSHT_CONTROL_DT, VARIANT_LABELS, env_dims
 from torchrl.envs import EnvBase
 
 import kan_policy.envs
@@ -37,7 +36,6 @@ from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 
 #: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
 SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")
-PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
 VIDEO_RENDER_SIZE = 256  # px, square frames of the videos
 MANIFEST_FORMAT = "kan_policy.evaluation_manifest"
 MANIFEST_VERSION = 1
@@ -422,11 +420,6 @@ def evaluate_snapshot(
             progress=progress,
         )
     return folder.records_of(snapshot, settings.seeds), videos
-
-
-def success_rate(records: Sequence[EpisodeRecord]) -> float:
-    """Fraction of successful episodes (``NaN`` for none)."""
-    return float(np.mean([r.success for r in records])) if records else math.nan
 
 
 def set_threads(threads: int) -> None:

@@ -222,7 +222,8 @@ def test_load_dataset_replay_buffer(tmp_path):
 def test_missing_dataset_says_how_to_generate(tmp_path):
     with pytest.raises(FileNotFoundError) as err:
         load_dataset("kp:pusht_expert", root=tmp_path)
-    command = f"python recipes/collect_demos.py --env KP/PushT-v0 --episodes 200 --seed 0 --out {tmp_path}"
+    command = "python recipes/collect_demos.py --env KP/PushT-v0 --episodes 200 --seed 0"
+    command += f" --out {tmp_path}"
     assert command in str(err.value)
 
 

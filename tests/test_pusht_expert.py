@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import gymnasium as gym
-import kan_policy.envs  # noqa: F401
 import numpy as np
 import pytest
+
+import kan_policy.envs  # noqa: F401
 from kan_policy.envs.pusht_expert import PushTExpert
 
 # Tuning used reset seeds 0..2 and 1000..1059 only; both sets below were never looked at.
@@ -30,25 +31,32 @@ def run_expert(seed: int, env_id: str = "KP/PushT-v0") -> tuple[bool, np.ndarray
     return bool(terminated and info["is_success"]), np.array(actions), np.array(agent)
 
 
-def test_quick_success_on_unseen_seeds():
-    results = [run_expert(s)[0] for s in QUICK_SEEDS]
-    assert sum(results) >= 9, f"successes per seed {dict(zip(QUICK_SEEDS, results))}"
+@pytest.fixture(scope="module")
+def quick_runs() -> dict[int, tuple[bool, np.ndarray, np.ndarray]]:
+    return {s: run_expert(s) for s in QUICK_SEEDS}
+
+
+def test_quick_success_on_unseen_seeds(quick_runs):
+    results = {s: r[0] for s, r in quick_runs.items()}
+    assert sum(results.values()) >= 9, f"success per seed {results}"
 
 
 @pytest.mark.slow
 def test_success_rate_on_100_held_out_seeds():
     results = [run_expert(s)[0] for s in HELD_OUT_SEEDS]
-    assert sum(results) >= 95, f"failed seeds {[s for s, r in zip(HELD_OUT_SEEDS, results) if not r]}"
+    assert sum(results) >= 95, (
+        f"failed seeds {[s for s, r in zip(HELD_OUT_SEEDS, results) if not r]}"
+    )
 
 
-def test_motion_is_smooth_not_jittery():
+def test_motion_is_smooth_not_jittery(quick_runs):
     # White noise of std s has E|d2 a|^2 = 6 s^2 against E|d a|^2 = 2 s^2 (ratio 3); smooth
     # minimum-jerk motion sampled at 10 Hz has most energy at low frequency (ratio << 1).
-    _, actions, agent = run_expert(300000)
-    for path in (actions.astype(np.float64), agent):
-        d1 = np.diff(path, axis=0)
-        d2 = np.diff(path, n=2, axis=0)
-        assert np.sum(d2**2) / np.sum(d1**2) < 0.5
+    for _, actions, agent in quick_runs.values():
+        for path in (actions.astype(np.float64), agent):
+            d1 = np.diff(path, axis=0)
+            d2 = np.diff(path, n=2, axis=0)
+            assert np.sum(d2**2) / np.sum(d1**2) < 0.5
 
 
 def test_keypoint_env_is_supported():

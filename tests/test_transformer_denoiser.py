@@ -89,6 +89,8 @@ def test_transformer_variants_forward_shape_and_grads(
     out.square().mean().backward()
     missing = [n for n, p in model.named_parameters() if p.grad is None]
     assert not missing, f"parameters without gradient: {missing}"
+    zero = [n for n, p in model.named_parameters() if not p.grad.abs().sum() > 0]
+    assert not zero, f"parameters with an all-zero gradient: {zero}"
 
 
 @pytest.mark.parametrize("name", TRANSFORMERS)

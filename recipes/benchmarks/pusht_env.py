@@ -8,6 +8,10 @@ Measurements:
         stepped with two action streams: ``uniform`` (random targets in the box, few contacts)
         and ``pushing`` (targets near the block's centre of gravity, contact-heavy). Resets at
         episode end are included in the time. The brief's bar is >= 3,000 steps/s.
+    expert_demos_per_min: `PushTExpert` episodes on `KP/PushT-v0` from reset seeds 400000,
+        400001, ... (``max(2, steps // 2000)`` episodes): successful demos per minute on this
+        one core (``collect_demos --workers 2`` runs two such cores in parallel), success percent
+        and mean successful episode length.
 """
 
 from __future__ import annotations
@@ -64,9 +68,40 @@ def measure_env_steps(n_steps: int) -> dict[str, float]:
     }
 
 
+def measure_expert_demos(n_steps: int) -> dict[str, float]:
+    """Scripted-expert demonstrations per minute on one core.
+
+    Args:
+        n_steps: Work size; ``max(2, n_steps // 2000)`` episodes are run.
+
+    Returns:
+        ``{"expert_demos_per_min/1_core": demos/min, "expert_success_percent": %,
+        "expert_mean_success_length": steps}``.
+    """
+    from kan_policy.envs.demo_collection import run_episode
+    from kan_policy.envs.pusht_expert import PushTExpert
+
+    env = gym.make(ENV_ID)
+    n_episodes = max(2, n_steps // 2000)
+    lengths = []
+    start = time.perf_counter()
+    for seed in range(400000, 400000 + n_episodes):
+        success, columns = run_episode(env, PushTExpert(seed=seed), seed)
+        if success:
+            lengths.append(len(columns["action"]))
+    minutes = (time.perf_counter() - start) / 60
+    env.close()
+    return {
+        "expert_demos_per_min/1_core": len(lengths) / minutes,
+        "expert_success_percent": 100.0 * len(lengths) / n_episodes,
+        "expert_mean_success_length": float(np.mean(lengths)) if lengths else float("nan"),
+    }
+
+
 #: name -> function(n_steps) returning {metric: value}; add new measurements here.
 MEASUREMENTS: dict[str, Callable[[int], dict[str, float]]] = {
     "env_steps_per_s": measure_env_steps,
+    "expert_demos_per_min": measure_expert_demos,
 }
 
 
