@@ -107,7 +107,7 @@ def run(cfg: DictConfig) -> dict | None:
     ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
 
     # EVALUATION during training (rank 0): success on the first test seeds, EMA weights.
-    make_env = make_eval_env_factory(cfg, policy_config.n_obs_steps)
+    make_env = make_eval_env_factory(cfg.env, policy_config.n_obs_steps, cfg.eval.max_steps)
 
     def evaluate_during_training(ema_policy: DiffusionPolicy) -> dict[str, float]:
         records, _ = evaluate_policy(

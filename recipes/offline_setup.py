@@ -21,10 +21,12 @@ from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 
 import kan_policy.envs
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.evaluation.rollout import EnvFactory
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 
 PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
+VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
 
 # Short names the paper uses for the variants.
 VARIANT_LABELS = {
@@ -101,18 +103,27 @@ def select_train_episodes(rows: TensorDict, max_episodes: int) -> TensorDict:
 # ----------------------------------------------------------------------------- env
 
 
-def make_eval_env_factory(cfg: DictConfig, n_obs_steps: int):
-    """``make(first_seed, num_envs, render)`` of batched envs for evaluation rollouts."""
+def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvFactory:
+    """``make(first_seed, num_envs, render)`` of batched envs seeded ``first_seed + i``.
+
+    Args:
+        env_id: A ``KP/*`` id.
+        n_obs_steps: Observation history length To of the policy.
+        max_steps: Step cap of an episode.
+
+    Returns:
+        The factory :func:`~kan_policy.agents.evaluation.rollout.evaluate_policy` expects.
+    """
 
     def make(first_seed: int, num_envs: int, render: bool) -> EnvBase:
         return kan_policy.envs.make_env(
-            cfg.env,
+            env_id,
             num_envs=num_envs,
             seed=first_seed,
             n_obs_steps=n_obs_steps,
-            max_steps=cfg.eval.max_steps,
+            max_steps=max_steps,
             render=render,
-            **({"render_size": 256} if render else {}),
+            **({"render_size": VIDEO_RENDER_SIZE} if render else {}),
         )
 
     return make

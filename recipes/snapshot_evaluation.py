@@ -19,10 +19,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from offline_setup import PUSHT_CONTROL_DT, VARIANT_LABELS, env_dims
-from torchrl.envs import EnvBase
+from offline_setup import PUSHT_CONTROL_DT, VARIANT_LABELS, env_dims, make_eval_env_factory
 
-import kan_policy.envs
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.records import (
@@ -31,12 +29,11 @@ from kan_policy.agents.evaluation.records import (
     save_records_csv,
     save_records_json,
 )
-from kan_policy.agents.evaluation.rollout import EnvFactory, EpisodeLabels, evaluate_policy
+from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 
 #: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
 SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")
-VIDEO_RENDER_SIZE = 256  # px, square frames of the videos
 MANIFEST_FORMAT = "kan_policy.evaluation_manifest"
 MANIFEST_VERSION = 1
 RESULTS_FILE = "results.json"
@@ -204,32 +201,6 @@ def _file_sha256(path: Path) -> str:
         for block in iter(lambda: file.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def make_pusht_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvFactory:
-    """``make(first_seed, num_envs, render)`` of batched Push-T envs seeded ``first_seed + i``.
-
-    Args:
-        env_id: A Push-T id of :data:`SUPPORTED_ENV_IDS`.
-        n_obs_steps: Observation history length To of the policy.
-        max_steps: Step cap of an episode.
-
-    Returns:
-        The factory :func:`evaluate_policy` expects.
-    """
-
-    def make(first_seed: int, num_envs: int, render: bool) -> EnvBase:
-        return kan_policy.envs.make_env(
-            env_id,
-            num_envs=num_envs,
-            seed=first_seed,
-            n_obs_steps=n_obs_steps,
-            max_steps=max_steps,
-            render=render,
-            **({"render_size": VIDEO_RENDER_SIZE} if render else {}),
-        )
-
-    return make
 
 
 # ----------------------------------------------------------------------------- results folder
@@ -403,7 +374,7 @@ def evaluate_snapshot(
     if todo:
         _, videos = evaluate_policy(
             snapshot.policy,
-            make_pusht_env_factory(
+            make_eval_env_factory(
                 snapshot.env_id, snapshot.policy.config.n_obs_steps, settings.max_steps
             ),
             start_seed=settings.start_seed,

@@ -60,9 +60,12 @@ class InferenceTimer:
     def _post(self, module: nn.Module, args: tuple, output: object) -> None:
         self.durations_ms.append((time.perf_counter() - self._start) * 1e3)
 
-    def mean_ms(self) -> float:
-        """Mean call duration so far, ms (NaN before the first call)."""
-        return float(np.mean(self.durations_ms)) if self.durations_ms else float("nan")
+    def median_ms(self) -> float:
+        """Median call duration so far, ms (NaN before the first call).
+
+        The median, not the mean: the first calls include one-off ``torch.compile`` work.
+        """
+        return float(np.median(self.durations_ms)) if self.durations_ms else float("nan")
 
     def remove(self) -> None:
         """Detach the hooks."""
@@ -106,7 +109,9 @@ def evaluate_policy(
         dt: Control period in seconds (Push-T: 0.1).
         settings: Units and parameters of the smoothness metrics.
         labels: Provenance of the records.
-        sampling_seed: Seed of the policy's sampling noise (``None``: global RNG).
+        sampling_seed: Seed of the policy's sampling noise (``None``: global RNG); each round
+            reseeds from it and its first episode seed, so a resumed evaluation draws the
+            same noise as an uninterrupted one.
         skip_seeds: Seeds already evaluated (an interrupted evaluation resumes without them).
         on_round: Called with the records of each finished round (e.g. to save them at once).
         video_episodes: Render and return the frames of the first N episodes.
@@ -127,12 +132,14 @@ def evaluate_policy(
     videos: dict[int, np.ndarray] = {}
     video_seeds = set(range(start_seed, start_seed + video_episodes))
     policy.eval()
-    policy.set_sampling_seed(sampling_seed)
     timer = InferenceTimer(policy)
     bar = tqdm(total=len(seeds), desc="eval", disable=not progress, leave=False)
     try:
         for round_seeds in _contiguous_rounds(seeds, num_envs):
             render = bool(video_seeds.intersection(round_seeds))
+            policy.set_sampling_seed(
+                None if sampling_seed is None else 1_000_003 * sampling_seed + round_seeds[0]
+            )
             env = make_env(round_seeds[0], len(round_seeds), render)
             try:
                 with torch.no_grad():
@@ -200,7 +207,7 @@ def _round_records(
                 dt=dt,
                 steps=end + 1,
                 seed=seed,
-                inference_latency_ms=timer.mean_ms(),
+                inference_latency_ms=timer.median_ms(),
                 checkpoint_id=labels.checkpoint_id,
                 checkpoint_step=labels.checkpoint_step,
                 training_seed=labels.training_seed,
