@@ -11,6 +11,8 @@ from typing import Any
 
 from gymnasium.envs.registration import register, registry
 
+from kan_policy.envs.dataset_catalog import register_kp_datasets
+
 PUSHT_MAX_EPISODE_STEPS = 300
 
 _REGISTRATIONS: dict[str, dict[str, Any]] = {
@@ -29,6 +31,9 @@ _REGISTRATIONS: dict[str, dict[str, Any]] = {
 for _env_id, _spec in _REGISTRATIONS.items():
     if _env_id not in registry:
         register(id=_env_id, **_spec)
+
+# `load_dataset("kp:<name>")`; deferred until torchrl's dataset registry is imported.
+register_kp_datasets()
 
 __all__ = ["PUSHT_MAX_EPISODE_STEPS", "make_env"]
 

@@ -40,7 +40,7 @@ class DataConfig:
     """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
 
     root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
-    episodes: int = 200  # demonstrations to generate when the dataset is missing
+    episodes: int = 100  # demonstrations to generate when missing (DP trains on 90 human ones)
     generate: bool = True  # generate missing demonstrations instead of failing
     collect_seed: int = 0
     workers: int = 2
@@ -62,11 +62,11 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 6000
+    steps: int = 5000
     batch_size: int = 64
     log_interval: int = 100
     checkpoint_interval: int = 500
-    eval_interval: int = 2000  # 0: evaluate only at the end
+    eval_interval: int = 2500  # 0: evaluate only at the end
     progress_bar: bool = True
     mask_padding: bool = False  # DP trains on edge-padded steps too
     ema_power: float = 0.75
