@@ -55,7 +55,7 @@ def run(cfg: DictConfig) -> dict | None:
             f"train.batch_size={cfg.train.batch_size} must be divisible by the {world_size} ranks"
         )
     run_dir = resolve_run_dir(cfg)
-    identity = run_identity(cfg)
+    identity = {**run_identity(cfg), "world_size": world_size}
     checkpoint_dir = run_dir / "checkpoints"
     resume_from = _resume_point(checkpoint_dir, identity, cfg.resume)
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
@@ -154,6 +154,11 @@ def run(cfg: DictConfig) -> dict | None:
     )
     if resume_from is not None:
         trainer.load_from_file(resume_from)
+        if world_size > 1:
+            # The checkpoint holds rank 0's streams; give every rank its own again.
+            step = trainer.collected_frames
+            sample_generator.manual_seed(1_000_003 * cfg.seed + 7919 * step + rank)
+            loss_generator.manual_seed(2_000_003 * cfg.seed + 7919 * step + rank)
         if is_main:
             print(f"resumed from {resume_from} at step {trainer.collected_frames}")
 
