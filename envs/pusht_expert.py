@@ -311,43 +311,6 @@ def _model_corrections(block: np.ndarray) -> tuple[np.ndarray, ...]:
     return residual, depth, starts, inward
 
 
-# --- geometry helpers -------------------------------------------------------------------------
-def _model_corrections(block: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Best single push at every outline grid point under a quasi-static frictionless model.
-
-    A push of depth ``d`` along the inward normal ``u`` at lever arm ``r`` (from the centre of
-    gravity) moves the block by ``d k u / m`` and turns it by ``d k (r x u) / I``, with
-    ``k = 1 / (1/m + (r x u)^2 / I)``. The depth that minimises the remaining weighted pose
-    error has a closed form.
-
-    Args:
-        block: ``(3,)`` block pose (origin px, angle rad).
-
-    Returns:
-        ``(residual, depth, starts, inward)``: per grid point the predicted pose error after the
-        push (px-equivalent), the depth (px), the agent start point ``(G, 2)`` 4 px clear of
-        contact, and the push direction ``(G, 2)``.
-    """
-    cog = tee_to_world(_COG_LOCAL[None], block[:2], block[2])[0]
-    need_p = _GOAL_COG - cog
-    need_a = (GOAL_POSE[2] - block[2] + math.pi) % (2 * math.pi) - math.pi
-    points = tee_to_world(_GRID_POINTS, block[:2], block[2])
-    c, s = math.cos(block[2]), math.sin(block[2])
-    inward = -_GRID_NORMALS @ np.array([[c, s], [-s, c]])
-    lever = points - cog
-    cross = lever[:, 0] * inward[:, 1] - lever[:, 1] * inward[:, 0]
-    k = 1.0 / (1.0 / BLOCK_MASS + cross**2 / _BLOCK_MOMENT)
-    move = inward * (k / BLOCK_MASS)[:, None]
-    turn = k * cross / _BLOCK_MOMENT
-    w2 = _ANGLE_WEIGHT**2
-    depth = (move @ need_p + w2 * turn * need_a) / (np.sum(move**2, axis=1) + w2 * turn**2)
-    depth = np.clip(depth, 0.0, 120.0)
-    left = need_p - depth[:, None] * move
-    residual = np.hypot(left[:, 0], left[:, 1]) + _ANGLE_WEIGHT * np.abs(need_a - depth * turn)
-    starts = points - inward * (AGENT_RADIUS + 4.0)
-    return residual, depth, starts, inward
-
-
 def _pose_error(block_pose: np.ndarray) -> float:
     """Centre-of-gravity distance (px) plus `_ANGLE_WEIGHT` times the wrapped angle error (rad)."""
     cog = tee_to_world(_COG_LOCAL[None], block_pose[:2], block_pose[2])[0]

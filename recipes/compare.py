@@ -31,7 +31,6 @@ from pathlib import Path
 
 import torch
 from config_schema import register_schema, validate
-from evaluate import non_negative_int, positive_int
 from evaluation_reports import write_protocol_bars, write_trajectory_figure
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException
@@ -42,8 +41,12 @@ from omegaconf.errors import OmegaConfBaseException
 from snapshot_evaluation import (
     EvaluationSettings,
     ResultsFolder,
+    add_rollout_arguments,
+    add_runtime_arguments,
     evaluate_snapshot,
     load_snapshot,
+    non_negative_int,
+    positive_int,
     set_threads,
 )
 
@@ -520,33 +523,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=5,
         help="k of the headline top-k selection (default: 5)",
     )
-    parser.add_argument(
-        "--episodes", type=positive_int, default=50, help="test episodes per snapshot (default: 50)"
-    )
-    parser.add_argument(
-        "--start-seed",
-        type=non_negative_int,
-        default=100000,
-        help="first test seed (default: 100000)",
-    )
-    parser.add_argument(
-        "--num-envs", type=positive_int, default=25, help="envs stepped together (default: 25)"
-    )
-    parser.add_argument(
-        "--max-steps", type=positive_int, default=300, help="step cap per episode (default: 300)"
-    )
+    add_rollout_arguments(parser)
     parser.add_argument(
         "--out",
         type=Path,
         default=Path("outputs/compare"),
         help="output folder (default: outputs/compare)",
-    )
-    parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    parser.add_argument(
-        "--threads",
-        type=non_negative_int,
-        default=0,
-        help="torch intra-op threads (default: 0 = torch's default)",
     )
     parser.add_argument(
         "--override",
@@ -555,7 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="extra Hydra override for every run (repeatable)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    add_runtime_arguments(parser)
     return parser
 
 

@@ -29,33 +29,17 @@ from snapshot_evaluation import (
     EvaluationSettings,
     ResultsFolder,
     Snapshot,
+    add_rollout_arguments,
+    add_runtime_arguments,
     evaluate_snapshot,
     load_snapshot,
+    non_negative_int,
+    positive_int,
     resolve_snapshot_path,
     set_threads,
 )
 
 from kan_policy.agents.evaluation.summary_table import format_results_table
-
-
-def positive_int(text: str) -> int:
-    """``argparse`` type: an integer >= 1."""
-    return _bounded_int(text, 1)
-
-
-def non_negative_int(text: str) -> int:
-    """``argparse`` type: an integer >= 0."""
-    return _bounded_int(text, 0)
-
-
-def _bounded_int(text: str, low: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,24 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CHECKPOINT",
         help="snapshot file or training run folder (one or two)",
     )
-    parser.add_argument(
-        "--episodes", type=positive_int, default=50, help="test episodes (default: 50)"
-    )
-    parser.add_argument(
-        "--start-seed",
-        type=non_negative_int,
-        default=100000,
-        help="seed of the first episode (default: 100000, DP's Push-T test seeds)",
-    )
-    parser.add_argument(
-        "--num-envs", type=positive_int, default=25, help="envs stepped together (default: 25)"
-    )
-    parser.add_argument(
-        "--max-steps",
-        type=positive_int,
-        default=300,
-        help="step cap per episode at 10 Hz (default: 300 = 30 s)",
-    )
+    add_rollout_arguments(parser)
     parser.add_argument(
         "--video",
         type=non_negative_int,
@@ -126,14 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=4,
         help="episodes drawn per checkpoint in trajectories.png (default: 4)",
     )
-    parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    parser.add_argument(
-        "--threads",
-        type=non_negative_int,
-        default=0,
-        help="torch intra-op threads (default: 0 = torch's default)",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_runtime_arguments(parser)
     return parser
 
 

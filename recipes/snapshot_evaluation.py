@@ -9,6 +9,7 @@ the same folder again runs only the seeds it lacks. Used by ``evaluate.py`` and 
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import hashlib
 import json
@@ -39,6 +40,60 @@ MANIFEST_VERSION = 1
 RESULTS_FILE = "results.json"
 RESULTS_CSV_FILE = "results.csv"
 MANIFEST_FILE = "evaluation.json"
+
+
+def positive_int(text: str) -> int:
+    """``argparse`` type: an integer >= 1."""
+    return _bounded_int(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    """``argparse`` type: an integer >= 0."""
+    return _bounded_int(text, 0)
+
+
+def _bounded_int(text: str, low: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {value}")
+    return value
+
+
+def add_rollout_arguments(parser: argparse.ArgumentParser) -> None:
+    """The rollout options shared by ``evaluate.py`` and ``compare.py``."""
+    parser.add_argument(
+        "--episodes", type=positive_int, default=50, help="test episodes (default: 50)"
+    )
+    parser.add_argument(
+        "--start-seed",
+        type=non_negative_int,
+        default=100000,
+        help="seed of the first episode (default: 100000, DP's Push-T test seeds)",
+    )
+    parser.add_argument(
+        "--num-envs", type=positive_int, default=25, help="envs stepped together (default: 25)"
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=300,
+        help="step cap per episode at 10 Hz (default: 300 = 30 s)",
+    )
+
+
+def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--device``, ``--threads`` and ``--no-progress``."""
+    parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    parser.add_argument(
+        "--threads",
+        type=non_negative_int,
+        default=0,
+        help="torch intra-op threads (default: 0 = torch's default)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide progress bars")
 
 
 @dataclass(frozen=True)
