@@ -15,21 +15,15 @@ from kan_policy.modules.denoiser_factory import (
     make_denoiser,
     make_denoiser_config,
 )
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from kan_policy.modules.transformer_denoiser import TransformerDenoiser
 
 PUSHT = {"action_dim": 2, "obs_dim": 20, "n_obs_steps": 2, "horizon": 16}
 
 
 @pytest.fixture(autouse=True)
-def _eager_single_thread():
-    # Eager KAN kernels (no compile wait) and one thread: tiny models on the shared 2-core
-    # machine run far slower with two contending OpenMP threads.
-    previous, threads = set_compile_enabled(False), torch.get_num_threads()
-    torch.set_num_threads(1)
+def _eager_single_thread(eager_kan, single_thread):
+    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
     yield
-    set_compile_enabled(previous)
-    torch.set_num_threads(threads)
 
 
 # Independent parameter arithmetic (layer formulas, not the modules).

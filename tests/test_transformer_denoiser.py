@@ -6,7 +6,6 @@ from kan_policy.modules.denoiser_factory import count_parameters, make_denoiser
 from kan_policy.modules.group_kan import GroupKAN
 from kan_policy.modules.group_rational import GroupRational
 from kan_policy.modules.kan_linear import KANLinear
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from kan_policy.modules.transformer_denoiser import TransformerDenoiser
 
 TINY = {"n_layer": 2, "n_head": 2, "n_emb": 16}
@@ -14,14 +13,9 @@ TRANSFORMERS = ["dp_t", "kp_t", "dp_t_kanlinear"]
 
 
 @pytest.fixture(autouse=True)
-def _eager_single_thread():
-    # Eager KAN kernels (no compile wait) and one thread: tiny models on the shared 2-core
-    # machine run far slower with two contending OpenMP threads.
-    previous, threads = set_compile_enabled(False), torch.get_num_threads()
-    torch.set_num_threads(1)
+def _eager_single_thread(eager_kan, single_thread):
+    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
     yield
-    set_compile_enabled(previous)
-    torch.set_num_threads(threads)
 
 
 def _inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):

@@ -8,7 +8,6 @@ from kan_policy.modules.conditional_unet1d import ConditionalUnet1D
 from kan_policy.modules.denoiser_factory import count_parameters, make_denoiser
 from kan_policy.modules.emb_kan import EmbKAN, EmbKANBlock
 from kan_policy.modules.group_kan import GroupKAN
-from kan_policy.modules.lazy_compile import set_compile_enabled
 from kan_policy.modules.unet_blocks import (
     ConditionalResidualBlock1D,
     Conv1dBlock,
@@ -25,14 +24,9 @@ TINY_KP_C = {**TINY_UNET, "embed_dims": (32, 24, 40)}
 
 
 @pytest.fixture(autouse=True)
-def _eager_single_thread():
-    # Eager KAN kernels (no compile wait) and one thread: tiny models on the shared 2-core
-    # machine run far slower with two contending OpenMP threads.
-    previous, threads = set_compile_enabled(False), torch.get_num_threads()
-    torch.set_num_threads(1)
+def _eager_single_thread(eager_kan, single_thread):
+    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
     yield
-    set_compile_enabled(previous)
-    torch.set_num_threads(threads)
 
 
 def _inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):
