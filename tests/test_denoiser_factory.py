@@ -20,10 +20,8 @@ from kan_policy.modules.transformer_denoiser import TransformerDenoiser
 PUSHT = {"action_dim": 2, "obs_dim": 20, "n_obs_steps": 2, "horizon": 16}
 
 
-@pytest.fixture(autouse=True)
-def _eager_single_thread(eager_kan, single_thread):
-    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
-    yield
+# Eager KAN kernels (no compile wait) and one thread: see tests/conftest.py.
+pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
 
 # Independent parameter arithmetic (layer formulas, not the modules).

@@ -26,9 +26,8 @@ ENV_ID = "KP/PushT-v0"
 OBS_DIM, ACTION_DIM, TO, TA, H = 5, 2, 2, 4, 8
 
 
-@pytest.fixture(autouse=True)
-def _eager_single_thread(eager_kan, single_thread):
-    yield
+# Eager KAN kernels (no compile wait) and one thread: see tests/conftest.py.
+pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
 
 def make_policy(denoiser: str = "dp_c", **config) -> DiffusionPolicy:

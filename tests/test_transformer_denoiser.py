@@ -1,5 +1,6 @@
 import pytest
 import torch
+from tiny_training import denoiser_inputs as _inputs
 from torch import nn
 
 from kan_policy.modules.denoiser_factory import count_parameters, make_denoiser
@@ -12,18 +13,8 @@ TINY = {"n_layer": 2, "n_head": 2, "n_emb": 16}
 TRANSFORMERS = ["dp_t", "kp_t", "dp_t_kanlinear"]
 
 
-@pytest.fixture(autouse=True)
-def _eager_single_thread(eager_kan, single_thread):
-    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
-    yield
-
-
-def _inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    sample = torch.randn(batch, horizon, action_dim, generator=g)
-    timestep = torch.randint(0, 100, (batch,), generator=g)
-    obs = torch.randn(batch, n_obs_steps, obs_dim, generator=g)
-    return sample, timestep, obs
+# Eager KAN kernels (no compile wait) and one thread: see tests/conftest.py.
+pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
 
 def _tiny(name, horizon=6, action_dim=2, n_obs_steps=2, obs_dim=3, **overrides):

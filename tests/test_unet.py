@@ -2,6 +2,7 @@ import math
 
 import pytest
 import torch
+from tiny_training import denoiser_inputs as _inputs
 from torch import nn
 
 from kan_policy.modules.conditional_unet1d import ConditionalUnet1D
@@ -23,18 +24,8 @@ TINY_UNET = {"down_dims": (16, 32, 32), "diffusion_step_embed_dim": 16}
 TINY_KP_C = {**TINY_UNET, "embed_dims": (32, 24, 40)}
 
 
-@pytest.fixture(autouse=True)
-def _eager_single_thread(eager_kan, single_thread):
-    # Eager KAN kernels (no compile wait) and one thread (conftest fixtures).
-    yield
-
-
-def _inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):
-    g = torch.Generator().manual_seed(seed)
-    sample = torch.randn(batch, horizon, action_dim, generator=g)
-    timestep = torch.randint(0, 100, (batch,), generator=g)
-    obs = torch.randn(batch, n_obs_steps, obs_dim, generator=g)
-    return sample, timestep, obs
+# Eager KAN kernels (no compile wait) and one thread: see tests/conftest.py.
+pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
 
 def _assert_all_params_get_grads(model, sample, timestep, obs):

@@ -201,3 +201,12 @@ def fixed_batch_loss(policy: DiffusionPolicy, rows: TensorDict, seed: int = 123)
         value = loss(buffer.sample())["loss_diffusion"].item()
     policy.train(was_training)
     return value
+
+
+def denoiser_inputs(batch, horizon, action_dim, n_obs_steps, obs_dim, seed=0):
+    """Random ``(sample [B, H, A], timestep [B], obs [B, To, Do])`` for denoiser forward tests."""
+    g = torch.Generator().manual_seed(seed)
+    sample = torch.randn(batch, horizon, action_dim, generator=g)
+    timestep = torch.randint(0, 100, (batch,), generator=g)
+    obs = torch.randn(batch, n_obs_steps, obs_dim, generator=g)
+    return sample, timestep, obs
