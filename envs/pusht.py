@@ -185,7 +185,8 @@ class PushTEnv(gym.Env, EzPickle):
     original ones when no contact is active at the snapshot. With an active contact they differ
     slightly (about 0.02 px after one step, 0.4 px after ten steps of pushing in our test),
     because pymunk's contact warm-start cache is not restored (pymunk's own `Space.copy` does no
-    better). `set_state` also clears the terminated flag, so a planner may step past success.
+    better). `set_state` also clears the terminated flag, so a planner may step past success;
+    `simulate(target)` runs the physics of one step without any of the bookkeeping.
 
     ## Arguments
     | Parameter   | Type          | Default   | Description |
@@ -433,6 +434,26 @@ class PushTEnv(gym.Env, EzPickle):
         )
 
     # --- planning access ----------------------------------------------------------------------
+    def simulate(self, target: np.ndarray) -> np.ndarray:
+        """Physics only: one control step (10 substeps) towards ``target``, for planners.
+
+        The same dynamics as `step`, without the coverage, observation, info or termination
+        bookkeeping (about 3x faster); the terminated flag is left as it is.
+
+        Args:
+            target: ``(2,)`` target agent position in px (finite; not clipped).
+
+        Returns:
+            ``(3,)`` float64 block pose after the step (origin x, y px, unwrapped angle rad).
+        """
+        if self._space is None:
+            raise ResetNeeded("PushTEnv.simulate called before reset(); call reset() first")
+        tx, ty = float(target[0]), float(target[1])
+        if not (math.isfinite(tx) and math.isfinite(ty)):
+            raise ValueError(f"target must be finite (no NaN/inf), got {target}")
+        self._simulate((tx, ty))
+        return self._block_pose()
+
     def get_state(self) -> np.ndarray:
         """Returns the full simulator state (see the class docstring, Simulator state).
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -14,12 +15,16 @@ from kan_policy.envs.pusht import (
     AGENT_RADIUS,
     BLOCK_MASS,
     GOAL_POSE,
+    SUCCESS_THRESHOLD,
     TEE_BAR,
     TEE_OUTLINE,
     WALL_RADIUS,
+    WORKSPACE_SIZE,
     PushTEnv,
+    block_goal_coverage,
     tee_to_world,
 )
+from kan_policy.envs.pusht_tracking import tracking_targets
 
 # The block rotates about its centre of gravity (block-local px), as DP sets it.
 _COG_LOCAL = np.array([0.0, 45.0])
@@ -31,6 +36,8 @@ _TEE = shapely.Polygon(TEE_OUTLINE)
 _ANGLE_WEIGHT = 110.0
 # The block's moment of inertia as the env builds it (DP counts the bar's moment twice).
 _BLOCK_MOMENT = 2.0 * pymunk.moment_for_poly(BLOCK_MASS, TEE_BAR.tolist())
+# No pose with a larger `_pose_error` has coverage > 0.95 (max 0.934 at 8 px in 20k samples).
+_SUCCESS_POSSIBLE = 10.0
 
 
 @dataclass(frozen=True)
@@ -42,6 +49,21 @@ class _Push:
     length: float
     peak_speed: float  # px per control step
     needs_approach: bool
+    gap: float  # px travelled before the agent touches the T
+
+    def shortened(self, fraction: float) -> _Push:
+        """The same push, going only ``fraction`` of its depth past first contact."""
+        length = self.gap + fraction * max(self.length - self.gap, 0.0)
+        return dataclasses.replace(self, length=length)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """A scored plan: predicted cost, the targets to execute, and the push it ends with."""
+
+    cost: float
+    targets: list[np.ndarray]
+    push: _Push | None  # None for a retreat
 
 
 class PushTExpert:
@@ -109,6 +131,7 @@ class PushTExpert:
         self._planner = PushTEnv(obs_type="state")
         self._planner.reset(seed=0)
         self._queue: list[np.ndarray] = []
+        self._sent: list[np.ndarray] = []  # the last two targets, oldest first
         self._speed = 1.0
 
     # --- public API ---------------------------------------------------------------------------
@@ -116,6 +139,7 @@ class PushTExpert:
         """Start a new episode (``env`` has just been reset); draws this episode's speed."""
         del env  # the state is read on every decision
         self._queue = []
+        self._sent = []
         self._speed = float(self._rng.uniform(0.8, 1.25))
 
     def act(self, obs: np.ndarray, env: gym.Env) -> np.ndarray:
@@ -131,27 +155,54 @@ class PushTExpert:
         del obs
         if not self._queue:
             self._decide(env.unwrapped.get_state())
-        return self._queue.pop(0).astype(np.float32)
+        target = self._queue.pop(0)
+        self._sent = [*self._sent[-1:], target]
+        return target.astype(np.float32)
 
     # --- deciding -----------------------------------------------------------------------------
     def _decide(self, sim_state: np.ndarray) -> None:
         agent, block = sim_state[:2], sim_state[4:7]
         error = _pose_error(block)
-        plans: list[tuple[float, int, list[np.ndarray]]] = []
+        current = _pose_cost(block, block_goal_coverage(block))
+        plans: list[_Plan] = []
         for _ in range(3):  # resample while no plan is predicted to improve on the current pose
             pushes = self._model_pushes(agent, block) + self._sample_pushes(agent, block, error)
-            for push in pushes:
-                targets = _stroke(push)
-                if push.needs_approach:
-                    targets = self._approach(agent, push.start, block) + targets
-                plans.append((self._score(targets, sim_state, error), len(plans), targets))
-            if min(p[0] for p in plans) < error:
+            plans += [self._plan(push, sim_state, error) for push in pushes]
+            if min(p.cost for p in plans) < current:
                 break
-        plans.sort(key=lambda p: p[:2])
-        best = plans[0][0]
+        if min(p.cost for p in plans) >= current:
+            # Near the goal the best pushes often overshoot: try shallower versions of them.
+            promising = sorted(plans, key=lambda p: p.cost)[: self.n_candidates // 4]
+            plans += [
+                self._plan(p.push.shortened(f), sim_state, error)
+                for p in promising
+                for f in (0.6, 0.35, 0.15)
+            ]
+        best = min(p.cost for p in plans)
+        if best >= current and _touches(agent, block):
+            # Nothing improves: back off rather than make it worse, and decide again from there.
+            plans = [self._retreat(sim_state, error)]
+            best = plans[0].cost
         margin = self.tie_margin * min(1.0, error / 20.0)
-        tied = [p for p in plans if p[0] <= best + margin]
-        self._queue = list(tied[int(self._rng.integers(len(tied)))][2])
+        tied = [p for p in plans if p.cost <= best + margin]
+        self._queue = list(tied[int(self._rng.integers(len(tied)))].targets)
+
+    def _plan(self, push: _Push, sim_state: np.ndarray, error: float) -> _Plan:
+        path = _stroke(push)
+        if push.needs_approach:
+            path = self._approach(sim_state[:2], push.start, sim_state[4:7]) + path
+        targets = self._targets_for(path, sim_state)
+        return _Plan(self._score(targets, sim_state, error), targets, push)
+
+    def _retreat(self, sim_state: np.ndarray, error: float) -> _Plan:
+        """Move the agent 20 px straight away from the nearest point of the T, then hold."""
+        agent, block = sim_state[:2], sim_state[4:7]
+        local_agent = _world_to_local(agent, block)
+        away = _local_dir_to_world(local_agent - _nearest_outline_point(local_agent), block)
+        away /= max(float(np.linalg.norm(away)), 1e-9)
+        path = np.array([agent, np.clip(agent + 20.0 * away, _LOW, _HIGH)])
+        targets = self._targets_for([*_resample_min_jerk(path, 4), path[-1]], sim_state)
+        return _Plan(self._score(targets, sim_state, error), targets, None)
 
     def _model_pushes(self, agent: np.ndarray, block: np.ndarray) -> list[_Push]:
         """Pushes that the contact model of `_model_corrections` says correct the pose best."""
@@ -165,7 +216,7 @@ class PushTExpert:
             length = 4.0 + depth[i] * float(rng.uniform(0.6, 1.1))
             peak = self._speed * (2.5 + 9.0 * min(1.0, depth[i] / 40.0))
             needs_approach = float(np.linalg.norm(starts[i] - agent)) > 3.0
-            pushes.append(_Push(starts[i], inward[i], length, peak, needs_approach))
+            pushes.append(_Push(starts[i], inward[i], length, peak, needs_approach, 4.0))
         return pushes
 
     def _sample_pushes(self, agent: np.ndarray, block: np.ndarray, error: float) -> list[_Push]:
@@ -175,8 +226,7 @@ class PushTExpert:
         pushes = []
         local_agent = _world_to_local(agent, block)
         gap = _TEE.distance(shapely.Point(local_agent))
-        touching = gap < AGENT_RADIUS + 6.0
-        n_here = self.n_candidates // 2 if touching else 0
+        n_here = self.n_candidates // 2 if gap < AGENT_RADIUS + 6.0 else 0
         for i in range(self.n_candidates):
             if i < n_here:
                 nearest = _nearest_outline_point(local_agent)
@@ -198,7 +248,7 @@ class PushTExpert:
                 extra = 4.0
             length = extra + scale * float(rng.uniform(0.2, 1.3))
             peak = self._speed * (3.0 + 9.0 * min(1.0, error / 40.0)) * (0.8 if fine else 1.0)
-            pushes.append(_Push(start, direction, length, peak, needs_approach))
+            pushes.append(_Push(start, direction, length, peak, needs_approach, extra))
         return pushes
 
     def _score(
@@ -207,17 +257,28 @@ class PushTExpert:
         sim_state: np.ndarray,
         error: float,
     ) -> float:
-        """Pose error after executing ``targets`` from ``sim_state``, plus a cost per step."""
+        """`_pose_cost` after executing ``targets`` from ``sim_state``, plus a cost per step.
+
+        A plan that reaches success scores ``-1000 + steps``, so the quickest success wins.
+        """
         planner = self._planner
         planner.set_state(sim_state)
         for k, target in enumerate(targets):
-            _, _, terminated, _, info = planner.step(target)
-            if terminated:
+            pose = planner.simulate(target)
+            # Only poses close to the goal can succeed: skip the polygon intersection elsewhere.
+            close = _pose_error(pose) < _SUCCESS_POSSIBLE
+            if close and block_goal_coverage(pose) > SUCCESS_THRESHOLD:
                 return -1000.0 + k
-        step_cost = 0.3 * min(1.0, error / 50.0)
-        return _pose_error(info["block_pose"]) + step_cost * len(targets)
+        step_cost = 0.1 * min(1.0, error / 50.0)
+        return _pose_cost(pose, block_goal_coverage(pose)) + step_cost * len(targets)
 
     # --- moving -------------------------------------------------------------------------------
+    def _targets_for(self, path: list[np.ndarray], sim_state: np.ndarray) -> list[np.ndarray]:
+        """Targets that put the agent on ``path`` (one point per step), kept on the table."""
+        previous = np.array(self._sent) if self._sent else None
+        targets = tracking_targets(np.array(path), sim_state[:2], sim_state[2:4], previous)
+        return list(np.clip(targets, 0.0, float(WORKSPACE_SIZE)))
+
     def _approach(
         self,
         agent: np.ndarray,
@@ -311,6 +372,22 @@ def _model_corrections(block: np.ndarray) -> tuple[np.ndarray, ...]:
     return residual, depth, starts, inward
 
 
+def _pose_cost(block_pose: np.ndarray, coverage: float) -> float:
+    """What plans minimise: pose error far from the goal, coverage deficit near it (px-equiv.).
+
+    The pose error alone is a poor guide to coverage at the precision success needs (poses of
+    error 6 reach coverage 0.95 while others of error 4 stay below 0.90), so the coverage
+    deficit, at ~37 px-equivalents per unit near the goal, dominates once the T overlaps it.
+    """
+    return 0.3 * _pose_error(block_pose) + 50.0 * (1.0 - coverage)
+
+
+def _touches(agent: np.ndarray, block: np.ndarray) -> bool:
+    """Whether the agent is within 6 px of touching the T."""
+    gap = _TEE.distance(shapely.Point(_world_to_local(agent, block)))
+    return gap < AGENT_RADIUS + 6.0
+
+
 def _pose_error(block_pose: np.ndarray) -> float:
     """Centre-of-gravity distance (px) plus `_ANGLE_WEIGHT` times the wrapped angle error (rad)."""
     cog = tee_to_world(_COG_LOCAL[None], block_pose[:2], block_pose[2])[0]
@@ -376,7 +453,7 @@ def _nearest_outline_point(local_point: np.ndarray) -> np.ndarray:
 
 
 def _stroke(push: _Push) -> list[np.ndarray]:
-    """Targets of a minimum-jerk push, plus one hold step that lets the PD-driven agent catch up."""
+    """Agent path of a minimum-jerk push, one point per step, ending with one still step."""
     n = max(2, math.ceil(1.875 * push.length / push.peak_speed))
     tau = np.arange(1, n + 1) / n
     s = push.length * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
