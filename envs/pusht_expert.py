@@ -85,14 +85,22 @@ class PushTExpert:
        corner-smoothed (Chaikin). The path is timed with a minimum-jerk profile (bell-shaped
        speed, zero at both ends) with a little Ornstein-Uhlenbeck (low-pass) noise that fades
        out at both ends, followed by a 1-2 step pause. The push itself is a straight
-       minimum-jerk stroke plus one hold step.
-    3. **Look-ahead.** Every plan (approach + stroke) is executed in a private copy of the
-       physics (a second `PushTEnv` restored with `set_state` from the true simulator state),
-       so what is scored is what will happen. Score: the block's remaining pose error,
-       ``|centre-of-gravity offset| px + 110 px/rad * |angle error|`` (near the goal 1 px costs
-       ~2.7% coverage and 1 degree ~2.0%), plus a per-step cost that fades out near the goal;
-       a plan that reaches success (coverage > 0.95) wins outright. If no plan beats the
-       current pose, a fresh batch is drawn (up to 3 batches).
+       minimum-jerk stroke plus one still step. The agent is PD-driven and lags a commanded
+       path by ~2 steps at speed (tens of px, enough to clip the T on every approach), so the
+       targets are solved for (`tracking_targets`): the agent lands on the planned path, and
+       the target sequence continues smoothly from the targets already sent.
+    3. **Look-ahead.** Every plan is executed in a private copy of the physics (a second
+       `PushTEnv` restored with `set_state` from the true simulator state, stepped with
+       `simulate`), so what is scored is what will happen. Cost (`_pose_cost`): 0.3 x the
+       pose error ``|centre-of-gravity offset| px + 110 px/rad * |angle error|`` plus 50 x
+       the coverage deficit ``1 - coverage`` (the pose error alone ranks near-goal poses badly:
+       some of error 6 reach coverage 0.95, others of error 4 do not), plus a small per-step
+       cost that fades out near the goal; a plan that reaches success (coverage > 0.95) wins
+       outright, the quickest first. If no plan beats the current pose, a fresh batch is
+       drawn (up to 3 batches); then shallower versions (60 / 35 / 15 % of the depth past
+       contact) of the most promising pushes are tried, because near the goal the good
+       pushes tend to overshoot; if still nothing improves and the agent touches the T, it
+       backs off 20 px instead of making the pose worse, and decides again.
     4. **Choice.** Among plans within ``tie_margin`` (scaled down near the goal) of the best
        one it picks at random, so episodes differ in which side and which edge the T is pushed
        from (multimodal data), then executes the chosen plan's targets one per step and
@@ -108,7 +116,8 @@ class PushTExpert:
     Args:
         seed: Seed of the expert's random generator (None: fresh entropy).
         n_candidates: Pushes scored per decision.
-        tie_margin: Candidates within this score margin (px) of the best are equally likely.
+        tie_margin: Plans within this cost margin (px-equivalent) of the best are equally
+            likely.
 
     Example:
         >>> env = gym.make("KP/PushT-v0")
@@ -118,7 +127,7 @@ class PushTExpert:
         >>> action = expert.act(obs, env)  # (2,) float32 target position in px
     """
 
-    VERSION = "1"
+    VERSION = "2"
 
     def __init__(self, seed: int | None = None, *, n_candidates: int = 32, tie_margin: float = 1.5):
         if isinstance(n_candidates, bool) or not isinstance(n_candidates, int) or n_candidates < 1:

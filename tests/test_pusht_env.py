@@ -391,6 +391,23 @@ def test_set_state_rejects_bad_input_and_clears_termination():
         env.set_state(np.zeros(5))
 
 
+def test_simulate_runs_the_same_physics_as_step_without_termination():
+    stepped, simulated = PushTEnv(), PushTEnv()
+    start = {"reset_to_state": [256.0, 440.0, 256.0, 300.0, 0.0]}
+    stepped.reset(options=start)
+    simulated.reset(options=start)
+    actions = [np.array([256.0 + 2 * i, 380.0 - 3 * i]) for i in range(12)]  # pushing
+    for action in actions:
+        info = stepped.step(action)[-1]
+        pose = simulated.simulate(action)
+        np.testing.assert_array_equal(pose, info["block_pose"])
+    np.testing.assert_array_equal(simulated.get_state(), stepped.get_state())
+    with pytest.raises(ValueError, match="finite"):
+        simulated.simulate(np.array([np.nan, 1.0]))
+    with pytest.raises(ResetNeeded):
+        PushTEnv().simulate(np.zeros(2))
+
+
 # --- observations --------------------------------------------------------------------------------
 def test_keypoints_are_nine_spread_points_inside_the_t():
     kps = pusht.TEE_KEYPOINTS
