@@ -33,6 +33,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -261,6 +262,7 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
                 raise FileNotFoundError(self._missing_message(generate_episodes, generate_seed))
             self._generate(generate_episodes, generate_seed, generate_workers)
         rows, self.metadata = read_dataset(self.data_path)
+        self._warn_if_stale()
         super().__init__(
             storage=TensorStorage(rows),
             writer=ImmutableDatasetWriter(),
@@ -297,6 +299,29 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
             )
         command = collect_demos_command(env_id, episodes, seed, self.root)
         return f"{head} Generate it with:\n  {command}\nor pass generate=True."
+
+    def _warn_if_stale(self) -> None:
+        """Warns when an expert dataset was collected by another version of the expert."""
+        if self.metadata.get("source") != "expert":
+            return
+        from kan_policy.envs.demo_collection import collect_demos_command, expert_policy_spec
+
+        env_id = self.metadata["env_id"]
+        try:
+            expert = expert_policy_spec(env_id)
+        except ValueError:  # data of a user's own env and policy
+            return
+        stored, current = self.metadata.get("expert_version"), expert.version
+        if self.metadata.get("expert") == expert.name and stored != current:
+            command = collect_demos_command(
+                env_id, self.metadata["n_episodes"], self.metadata["seed"], self.root
+            )
+            warnings.warn(
+                f"{self.data_path} was collected by expert version {stored!r}; the current "
+                f"expert is version {current!r}. Regenerate it with:\n  {command} --overwrite",
+                UserWarning,
+                stacklevel=3,
+            )
 
     def _generate(self, episodes: int, seed: int, workers: int) -> None:
         from kan_policy.envs.demo_collection import collect_demos

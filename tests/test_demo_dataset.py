@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -259,6 +260,18 @@ def test_corrupt_dataset_errors_name_the_problem(tmp_path, damage, error, needle
         meta_file.write_text(json.dumps({**meta, "episode_lengths": lengths}))
     with pytest.raises(error, match=needle):
         load_dataset("kp:toy", root=tmp_path)
+
+
+def test_dataset_of_an_older_expert_version_warns(tmp_path):
+    collect_demos("KP/PushT-v0", 1, seed=0, root=tmp_path, workers=1, progress=False)
+    meta_file = tmp_path / "pusht_expert" / "metadata.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the current version loads silently
+        load_dataset("kp:pusht_expert", root=tmp_path)
+    meta = json.loads(meta_file.read_text())
+    meta_file.write_text(json.dumps({**meta, "expert_version": "0"}))
+    with pytest.warns(UserWarning, match=r"(?s)expert version '0'.*--overwrite"):
+        load_dataset("kp:pusht_expert", root=tmp_path)
 
 
 def test_pusht_expert_round_trip(tmp_path):
