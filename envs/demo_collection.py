@@ -338,7 +338,9 @@ def _run_attempts(
 def _run_attempt(config: _CollectionConfig, index: int, staging: Path) -> bool:
     """Worker: run attempt ``index`` and write its staging file; returns success."""
     reset_seed = attempt_seed(config.seed, index)
-    make_kwargs = dict(config.env_kwargs)
+    # One env per attempt: Gymnasium's passive checker would warn on every attempt whose reset
+    # draw puts a keypoint past a wall (documented env behaviour), drowning the progress bar.
+    make_kwargs = {"disable_env_checker": True, **config.env_kwargs}
     if config.max_steps is not None:
         make_kwargs["max_episode_steps"] = config.max_steps
     env = gym.make(config.env_id, **make_kwargs)
