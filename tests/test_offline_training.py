@@ -39,6 +39,27 @@ def test_loss_decreases_within_a_few_dozen_steps(variant):
     assert fixed_batch_loss(run.ema.module, ROWS) < 0.9 * before
 
 
+def test_optimizer_is_fused_adamw_with_the_plain_update():
+    run = make_tiny_run("dp_c", ROWS, steps=1)
+    fused = run.optimizer
+    assert isinstance(fused, torch.optim.AdamW) and fused.param_groups[0]["fused"]
+    for group in fused.param_groups:
+        group["lr"] = 1e-3  # the warm-up schedule starts at 0
+    params = [p for group in fused.param_groups for p in group["params"]]
+    plain_params = [p.detach().clone().requires_grad_() for p in params]
+    settings = {k: fused.param_groups[0][k] for k in ("lr", "betas", "weight_decay", "eps")}
+    plain = torch.optim.AdamW(plain_params, **settings)
+    torch.manual_seed(0)
+    for _ in range(3):
+        for p, q in zip(params, plain_params):
+            p.grad = torch.randn_like(p)
+            q.grad = p.grad.clone()
+        fused.step()
+        plain.step()
+    for p, q in zip(params, plain_params):
+        torch.testing.assert_close(p.detach(), q.detach(), rtol=1e-5, atol=1e-7)
+
+
 def test_learning_rate_warms_up_then_follows_a_cosine():
     steps, warmup, lr = 10, 3, 1e-3
     run = make_tiny_run("dp_t", ROWS, steps=steps, lr=lr, warmup_steps=warmup)
