@@ -165,6 +165,31 @@ class _StatelessHook(TrainerHookBase):
         pass
 
 
+class CollectiveStopHook(_StatelessHook):
+    """``post_steps``: under DDP, a stop requested on any rank (Ctrl-C, SIGTERM) stops every rank.
+
+    Each rank catches its signal at its own step boundary; without agreement one rank would
+    leave while the others wait forever in the next gradient all-reduce. One all-reduce of a
+    single flag per step (MAX) makes all ranks stop after the same step, so rank 0's final
+    checkpoint is the state every rank holds.
+    """
+
+    def __init__(self, trainer: Trainer) -> None:
+        self.trainer = trainer
+
+    def __call__(self) -> None:
+        """Agree on stopping after this step."""
+        # Trainer keeps the flag private; request_stop is its public setter.
+        flag = torch.tensor([float(getattr(self.trainer, "_stop_training", False))])
+        torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        if flag.item() and not getattr(self.trainer, "_stop_training", False):
+            self.trainer.request_stop("another rank received a stop signal")
+
+    @override
+    def register(self, trainer: Trainer, name: str = "collective_stop") -> None:
+        trainer.register_op("post_steps", self)
+
+
 class ProgressLogHook(_StatelessHook):
     """``post_optim_complete_log``: loss and samples/s for the progress bar and the logger."""
 
@@ -389,6 +414,9 @@ def make_offline_trainer(
     lr_hook.register(trainer)
     EMAHook(policy, ema).register(trainer)
     ProgressLogHook(batch_size).register(trainer)
+    distributed = torch.distributed.is_available() and torch.distributed.is_initialized()
+    if distributed and torch.distributed.get_world_size() > 1:
+        CollectiveStopHook(trainer).register(trainer)
     if snapshot_dir is not None:
         EvaluationHook(
             trainer,

@@ -98,7 +98,11 @@ class OfflineConfig:
     env: str = "KP/PushTKeypoints-v0"
     seed: int = 0
     device: str = "cpu"
-    threads: int = 0  # torch intra-op threads; 0 keeps torch's default
+    threads: int = 0  # torch intra-op threads per process; 0: torch's default (cores / processes)
+    # Data-parallel ranks the recipe starts itself (no torchrun needed); 0: auto = 2 on a CPU
+    # with >= 2 cores (two 1-thread ranks beat one 2-thread process), 1 on CUDA. Under torchrun
+    # the launcher's ranks are used and this is ignored.
+    processes: int = 0
     run_dir: str = ""  # "" -> outputs/<model.name>/<env>/seed<seed>
     resume: bool = True  # continue from run_dir's last checkpoint if there is one
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -143,6 +147,7 @@ def validate(cfg: Any) -> None:
         "eval.during_training_episodes": cfg.eval.during_training_episodes,
         "data.max_train_episodes": cfg.data.max_train_episodes,
         "threads": cfg.threads,
+        "processes": cfg.processes,
     }
     for key, value in non_negative.items():
         if value < 0:

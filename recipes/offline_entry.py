@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
 import hydra
 from config_schema import register_schema
+from data_parallel_launch import resolve_processes, run_data_parallel
 from offline_recipe import run
 from omegaconf import DictConfig
 
@@ -21,6 +23,10 @@ def hydra_main(config_name: str) -> Callable[[], None]:
 
     @hydra.main(version_base="1.3", config_path=config_dir, config_name=config_name)
     def main(cfg: DictConfig) -> None:
-        run(cfg)
+        processes = resolve_processes(cfg)
+        if processes > 1 and "WORLD_SIZE" not in os.environ:  # not already under torchrun
+            run_data_parallel(run, cfg, processes)
+        else:
+            run(cfg)
 
     return main

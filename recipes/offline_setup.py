@@ -196,7 +196,7 @@ def make_logger(cfg: DictConfig, run_dir: Path) -> Logger | None:
 def run_identity(cfg: DictConfig) -> dict[str, Any]:
     """The config keys that must not change when a run is resumed."""
     container = OmegaConf.to_container(cfg, resolve=True)
-    for volatile in ("resume", "run_dir", "threads", "device"):
+    for volatile in ("resume", "run_dir", "threads", "processes", "device"):
         container.pop(volatile, None)
     container["train"].pop("progress_bar", None)
     container["eval"] = {"during_training_episodes": container["eval"]["during_training_episodes"]}

@@ -3,12 +3,15 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
 
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.envs.dataset_catalog import dataset_name
@@ -62,6 +65,7 @@ def _recipe_command(variant, run_dir, data_root, *extra):
         f"data.root={data_root}",
         "data.generate=false",
         "threads=1",
+        "processes=1",
         "policy.horizon=8",
         "policy.n_action_steps=4",
         "policy.num_inference_steps=2",
@@ -171,6 +175,59 @@ def test_kp_c_recipe_under_torchrun_with_two_processes(data_root, tmp_path):
     torchrun = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2"]
     result = _run([*torchrun, *command[1:]], cwd=tmp_path)
     _assert_trained_and_evaluated(result, tmp_path, "kp_c", "KP-C")
+
+
+def test_kp_c_recipe_starts_two_data_parallel_ranks_itself(data_root, tmp_path):
+    command = [c for c in _recipe_command("kp_c", tmp_path, data_root) if c != "processes=1"]
+    result = _run([*command, "processes=2"], cwd=tmp_path)
+    _assert_trained_and_evaluated(result, tmp_path, "kp_c", "KP-C")
+    assert result.stdout.count("KP-C (cpu):") == 1  # rank 0 alone reports
+    manifest = Checkpoint.manifest(resolve_checkpoint_path(tmp_path / "checkpoints"))
+    assert manifest["metadata"]["kan_policy_run"]["world_size"] == 2
+
+
+def test_batch_not_divisible_by_processes_fails_before_anything_runs(data_root, tmp_path):
+    command = _recipe_command("kp_c", tmp_path / "run", data_root)
+    result = _run([*command, "processes=3"], cwd=tmp_path, timeout=120)
+    assert result.returncode != 0
+    assert "divisible by processes=3" in result.stderr, result.stderr[-2000:]
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_both_ranks_at_one_step_and_the_run_resumes(data_root, tmp_path):
+    command = [c for c in _recipe_command("kp_c", tmp_path, data_root) if c != "processes=1"]
+    command = [c for c in command if not c.startswith(("train.steps=", "train.checkpoint_"))]
+    command += ["processes=2", "train.steps=3000", "train.checkpoint_interval=100000"]
+    env = {**os.environ, "KAN_POLICY_COMPILE": "0", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        command,
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        for line in proc.stdout:  # wait until training is under way
+            if "parameters" in line:
+                break
+        time.sleep(3.0)
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        output = proc.communicate(timeout=120)[0]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, output[-3000:]
+    assert "stopped at step" in output, output[-3000:]
+    step = int(output.split("stopped at step ")[1].split(";")[0])
+    assert 0 < step < 3000
+    # Rank 0's final checkpoint is at the step both ranks stopped after; the rerun resumes there.
+    resumed = _run(command, cwd=tmp_path, timeout=600)
+    assert f"at step {step}" in resumed.stdout, resumed.stdout[-3000:] + resumed.stderr[-3000:]
+    _, metadata = load_policy_snapshot(tmp_path / "snapshots" / "last.ckpt")
+    assert metadata["info"]["step"] == 3000
 
 
 @pytest.mark.slow
