@@ -40,7 +40,7 @@ class DataConfig:
     """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
 
     root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
-    episodes: int = 100  # demonstrations to generate when missing (DP trains on 90 human ones)
+    episodes: int = 200  # demonstrations to generate when missing (DP has 206 human ones)
     generate: bool = True  # generate missing demonstrations instead of failing
     collect_seed: int = 0
     workers: int = 2
@@ -62,11 +62,11 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 5000
+    steps: int = 8000
     batch_size: int = 64
     log_interval: int = 100
     checkpoint_interval: int = 500
-    eval_interval: int = 2500  # 0: evaluate only at the end
+    eval_interval: int = 4000  # 0: evaluate only at the end
     progress_bar: bool = True
     mask_padding: bool = False  # DP trains on edge-padded steps too
     ema_power: float = 0.75
@@ -99,10 +99,9 @@ class OfflineConfig:
     seed: int = 0
     device: str = "cpu"
     threads: int = 0  # torch intra-op threads per process; 0: torch's default (cores / processes)
-    # Data-parallel ranks the recipe starts itself (no torchrun needed); 0: auto = 2 on a CPU
-    # with >= 2 cores (two 1-thread ranks beat one 2-thread process), 1 on CUDA. Under torchrun
-    # the launcher's ranks are used and this is ignored.
-    processes: int = 0
+    # Data-parallel ranks the recipe starts itself (no torchrun needed; one GPU each on CUDA);
+    # 1: this process only. Ignored under torchrun, whose ranks are used.
+    processes: int = 1
     run_dir: str = ""  # "" -> outputs/<model.name>/<env>/seed<seed>
     resume: bool = True  # continue from run_dir's last checkpoint if there is one
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -135,6 +134,7 @@ def validate(cfg: Any) -> None:
         "eval.num_envs": cfg.eval.num_envs,
         "data.episodes": cfg.data.episodes,
         "data.workers": cfg.data.workers,
+        "processes": cfg.processes,
     }
     for key, value in positive.items():
         if value < 1:
@@ -147,7 +147,6 @@ def validate(cfg: Any) -> None:
         "eval.during_training_episodes": cfg.eval.during_training_episodes,
         "data.max_train_episodes": cfg.data.max_train_episodes,
         "threads": cfg.threads,
-        "processes": cfg.processes,
     }
     for key, value in non_negative.items():
         if value < 0:

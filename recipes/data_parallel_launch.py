@@ -1,11 +1,15 @@
 """Data-parallel training started by the recipe itself: ``processes=N`` without ``torchrun``.
 
-On a small CPU the ``cpu`` presets gain little from a second intra-op thread, while two
-single-threaded DDP ranks (gloo) nearly double the steps per second, so the recipes run two
-ranks on CPU by default (``processes=0``: auto). Demonstrations are generated once, in this
-process, before the ranks start; then ``torch.multiprocessing`` spawns the ranks, each running
-the same recipe body with the same config. A Ctrl-C reaches every rank once; they agree to stop
-after the same step (``CollectiveStopHook``) and rank 0 writes the final checkpoint.
+Demonstrations are generated once, in this process, before the ranks start; then
+``torch.multiprocessing`` spawns N local DDP ranks (gloo on CPU, NCCL with one GPU each on
+CUDA), each running the same recipe body with the same config and ``cores / N`` torch threads.
+A Ctrl-C reaches every rank once; they agree to stop after the same step
+(``CollectiveStopHook``) and rank 0 writes the final checkpoint.
+
+Measured on the 2-core development machine (KP-C ``cpu`` preset): two single-threaded ranks
+train at 360 samples/s for a global batch of 64 and 575 for 128, one process with two threads
+at 410 and 530-665, so ``processes=1`` stays the default there; the ranks pay off with more
+cores or GPUs.
 """
 
 from __future__ import annotations
@@ -29,15 +33,6 @@ def available_cores() -> int:
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
-
-
-def resolve_processes(cfg: DictConfig) -> int:
-    """Ranks to run: ``cfg.processes``, or for 0 (auto) 2 on a CPU with >= 2 cores, else 1."""
-    if cfg.processes > 0:
-        return int(cfg.processes)
-    if str(cfg.device).startswith("cuda") or available_cores() < 2:
-        return 1
-    return 2
 
 
 def run_data_parallel(body: RecipeBody, cfg: DictConfig, processes: int) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import hydra
 from config_schema import register_schema
-from data_parallel_launch import resolve_processes, run_data_parallel
+from data_parallel_launch import run_data_parallel
 from offline_recipe import run
 from omegaconf import DictConfig
 
@@ -23,9 +23,8 @@ def hydra_main(config_name: str) -> Callable[[], None]:
 
     @hydra.main(version_base="1.3", config_path=config_dir, config_name=config_name)
     def main(cfg: DictConfig) -> None:
-        processes = resolve_processes(cfg)
-        if processes > 1 and "WORLD_SIZE" not in os.environ:  # not already under torchrun
-            run_data_parallel(run, cfg, processes)
+        if cfg.processes > 1 and "WORLD_SIZE" not in os.environ:  # not already under torchrun
+            run_data_parallel(run, cfg, cfg.processes)
         else:
             run(cfg)
 

@@ -52,6 +52,9 @@ def init_distributed() -> tuple[int, int]:
     if world_size == 1:
         return 0, 1
     backend = "nccl" if torch.cuda.is_available() else "gloo"
+    if backend == "nccl":
+        # One GPU per rank: "cuda" (the config's device) then means this rank's GPU.
+        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
     dist.init_process_group(backend)
     return dist.get_rank(), dist.get_world_size()
 
