@@ -5,6 +5,7 @@ With no arguments: generates the Push-T scripted-expert demonstrations if missin
 
     python recipes/kp_c_offline.py [env=KP/PushT-v0] [model.preset=paper] [train.steps=...]
     torchrun --nproc_per_node=2 recipes/kp_c_offline.py      # data-parallel (gloo on CPU)
+    python recipes/kp_c_offline.py processes=2               # the same, ranks started here
 
 Config: recipes/configs/kp_c_offline.yaml (schema: recipes/config_schema.py).
 """
