@@ -38,7 +38,7 @@ def quick_runs() -> dict[int, tuple[bool, np.ndarray, np.ndarray]]:
 
 def test_quick_success_on_unseen_seeds(quick_runs):
     results = {s: r[0] for s, r in quick_runs.items()}
-    assert sum(results.values()) >= 9, f"success per seed {results}"
+    assert all(results.values()), f"success per seed {results}"  # the 95 % bar on 10 seeds
 
 
 @pytest.mark.slow
