@@ -38,6 +38,8 @@ _ANGLE_WEIGHT = 110.0
 _BLOCK_MOMENT = 2.0 * pymunk.moment_for_poly(BLOCK_MASS, TEE_BAR.tolist())
 # No pose with a larger `_pose_error` has coverage > 0.95 (max 0.934 at 8 px in 20k samples).
 _SUCCESS_POSSIBLE = 10.0
+# Agent centres closer than this to the T count as touching it (6 px of slack).
+_TOUCHING = AGENT_RADIUS + 6.0
 
 
 @dataclass(frozen=True)
@@ -188,7 +190,7 @@ class PushTExpert:
                 for f in (0.6, 0.35, 0.15)
             ]
         best = min(p.cost for p in plans)
-        if best >= current and _touches(agent, block):
+        if best >= current and _centre_gap(agent, block) < _TOUCHING:
             # Nothing improves: back off rather than make it worse, and decide again from there.
             plans = [self._retreat(sim_state, error)]
             best = plans[0].cost
@@ -234,8 +236,8 @@ class PushTExpert:
         fine = error < 12.0
         pushes = []
         local_agent = _world_to_local(agent, block)
-        gap = _TEE.distance(shapely.Point(local_agent))
-        n_here = self.n_candidates // 2 if gap < AGENT_RADIUS + 6.0 else 0
+        gap = _centre_gap(agent, block)
+        n_here = self.n_candidates // 2 if gap < _TOUCHING else 0
         for i in range(self.n_candidates):
             if i < n_here:
                 nearest = _nearest_outline_point(local_agent)
@@ -391,10 +393,9 @@ def _pose_cost(block_pose: np.ndarray, coverage: float) -> float:
     return 0.3 * _pose_error(block_pose) + 50.0 * (1.0 - coverage)
 
 
-def _touches(agent: np.ndarray, block: np.ndarray) -> bool:
-    """Whether the agent is within 6 px of touching the T."""
-    gap = _TEE.distance(shapely.Point(_world_to_local(agent, block)))
-    return gap < AGENT_RADIUS + 6.0
+def _centre_gap(agent: np.ndarray, block: np.ndarray) -> float:
+    """Distance (px) from the agent's centre to the T; below `_TOUCHING` it (nearly) touches."""
+    return float(_TEE.distance(shapely.Point(_world_to_local(agent, block))))
 
 
 def _pose_error(block_pose: np.ndarray) -> float:

@@ -118,6 +118,12 @@ def register_schema() -> None:
     ConfigStore.instance().store(name="offline_schema", node=OfflineConfig)
 
 
+def check_batch_split(batch_size: int, ranks: int, ranks_name: str) -> None:
+    """Raises ValueError unless ``train.batch_size`` splits evenly over the data-parallel ranks."""
+    if batch_size % ranks:
+        raise ValueError(f"train.batch_size={batch_size} must be divisible by {ranks_name}")
+
+
 def validate(cfg: Any) -> None:
     """Semantic checks Hydra's type checks cannot express.
 

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import torch
 import torch.multiprocessing as mp
-from config_schema import validate
+from config_schema import check_batch_split, validate
 from offline_setup import make_demonstrations
 from omegaconf import DictConfig
 
@@ -48,10 +48,7 @@ def run_data_parallel(body: RecipeBody, cfg: DictConfig, processes: int) -> None
         torch.multiprocessing.ProcessRaisedException: A rank failed (its traceback included).
     """
     validate(cfg)
-    if cfg.train.batch_size % processes:
-        raise ValueError(
-            f"train.batch_size={cfg.train.batch_size} must be divisible by processes={processes}"
-        )
+    check_batch_split(cfg.train.batch_size, processes, f"processes={processes}")
     make_demonstrations(cfg)  # generate once, with the progress bar, before the ranks start
     threads = cfg.threads or max(1, available_cores() // processes)
     port = _free_port()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-from config_schema import validate
+from config_schema import check_batch_split, validate
 from offline_setup import (
     PUSHT_CONTROL_DT,
     VARIANT_LABELS,
@@ -50,10 +50,7 @@ def run(cfg: DictConfig) -> dict | None:
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     rank, world_size = init_distributed()
-    if cfg.train.batch_size % world_size:
-        raise ValueError(
-            f"train.batch_size={cfg.train.batch_size} must be divisible by the {world_size} ranks"
-        )
+    check_batch_split(cfg.train.batch_size, world_size, f"the {world_size} ranks")
     run_dir = resolve_run_dir(cfg)
     identity = {**run_identity(cfg), "world_size": world_size}
     checkpoint_dir = run_dir / "checkpoints"
