@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
-from tiny_training import TINY_OVERRIDES
+from tiny_training import (
+    ACTION_DIM,
+    HORIZON,
+    N_ACTION_STEPS,
+    N_OBS_STEPS,
+    OBS_DIM,
+    tiny_policy_config,
+)
 
 import kan_policy.envs
 from kan_policy.agents.diffusion_actor import make_chunked_policy, make_diffusion_actor
@@ -23,7 +30,7 @@ from kan_policy.agents.policy_checkpoint import (
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 
 ENV_ID = "KP/PushT-v0"
-OBS_DIM, ACTION_DIM, TO, TA, H = 5, 2, 2, 4, 8
+TO, TA, H = N_OBS_STEPS, N_ACTION_STEPS, HORIZON
 
 
 # Eager KAN kernels (no compile wait) and one thread: see tests/conftest.py.
@@ -31,18 +38,7 @@ pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
 
 def make_policy(denoiser: str = "dp_c", **config) -> DiffusionPolicy:
-    cfg = DiffusionPolicyConfig(
-        denoiser=denoiser,
-        obs_dim=OBS_DIM,
-        action_dim=ACTION_DIM,
-        horizon=H,
-        n_obs_steps=TO,
-        n_action_steps=TA,
-        num_inference_steps=4,
-        denoiser_overrides=TINY_OVERRIDES[denoiser],
-        env_id=ENV_ID,
-        **config,
-    )
+    cfg = dataclasses.replace(tiny_policy_config(denoiser), env_id=ENV_ID, **config)
     torch.manual_seed(0)
     policy = DiffusionPolicy(cfg)
     gen = torch.Generator().manual_seed(1)
