@@ -59,6 +59,16 @@ TEE_OUTLINE = np.array(
 )
 #: Our 9 block keypoints (block-local px), computed once; see `pusht_keypoints`.
 TEE_KEYPOINTS = farthest_point_keypoints([TEE_BAR, TEE_STEM], N_BLOCK_KEYPOINTS)
+#: `reset`'s draw ranges (px, high end exclusive), as DP: agent x, y and block origin x, y.
+AGENT_DRAW_RANGE = (50, 450)
+BLOCK_DRAW_RANGE = (100, 400)
+# A keypoint lies within this distance of the block origin, and the non-legacy reset puts the origin
+# anywhere in the draw range, so a freshly drawn T can reach past the walls (up to 519.4 px).
+_KEYPOINT_REACH = float(np.linalg.norm(TEE_KEYPOINTS, axis=1).max())
+KEYPOINT_OBS_RANGE = (
+    min(0.0, float(np.floor(BLOCK_DRAW_RANGE[0] - _KEYPOINT_REACH))),
+    max(float(WORKSPACE_SIZE), float(np.ceil(BLOCK_DRAW_RANGE[1] + _KEYPOINT_REACH))),
+)
 
 
 def tee_to_world(local_points: np.ndarray, position: np.ndarray, angle: float) -> np.ndarray:
@@ -132,20 +142,24 @@ class PushTEnv(gym.Env, EzPickle):
     | 3   | block origin y                      | 0   | 512  | position (px) |
     | 4   | block angle modulo 2π               | 0   | 2π   | angle (rad) |
 
-    `obs_type="keypoints"` (`KP/PushTKeypoints-v0`): `Box(0, 512, (20,), float64)`: the 9 block
+    `obs_type="keypoints"` (`KP/PushTKeypoints-v0`): `Box(low, high, (20,), float64)`: the 9 block
     keypoints in world px, flattened as ``[x0, y0, ..., x8, y8]``, then the agent position, as DP's
     low-dim Push-T (without DP's visibility mask). The keypoints are ours (`TEE_KEYPOINTS`,
     farthest-point sampled on the T, see `kan_policy.envs.pusht_keypoints`), not DP's exact ones.
 
     | Num   | Observation                  | Min | Max | Type (Unit) |
     |-------|------------------------------|-----|-----|-------------|
-    | 0-17  | block keypoint k x, y (k<9)  | 0   | 512 | position (px) |
+    | 0-17  | block keypoint k x, y (k<9)  | -21 | 521 | position (px) |
     | 18    | agent x                      | 0   | 512 | position (px) |
     | 19    | agent y                      | 0   | 512 | position (px) |
 
+    The keypoint bounds are wider than the workspace because a freshly drawn T may stick out across
+    a wall (a keypoint is up to 120.4 px from the origin, drawn in [100, 400) px; the solver then
+    pushes the T back in): DP's `Box(0, 512)` misses 0.6 % of legacy reset draws (2.4 % with
+    `legacy=False`).
     The block origin is the middle of the bar's top edge (block-local (0, 0)); the T's stem points
-    along local +y. Values leave the box only with out-of-box targets, or transiently when the
-    reset draw puts the T across a wall (the solver then pushes it back).
+    along local +y. Values leave the box only with out-of-box targets or with
+    `options["reset_to_state"]` outside the draw ranges.
 
     ## Rewards
     ``coverage = area(block ∩ goal) / area(goal)`` (shapely, once per step) and
@@ -206,7 +220,8 @@ class PushTEnv(gym.Env, EzPickle):
     ```
 
     ## Version History
-    * v0: initial version (pymunk 7.0-7.3.x, DP physics and legacy reset draw).
+    * v0: initial version (pymunk 7.0-7.3.x, DP physics and legacy reset draw); keypoint bounds
+      widened from [0, 512] to [-21, 521] px so that every reset observation lies in the space.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -245,8 +260,10 @@ class PushTEnv(gym.Env, EzPickle):
             high = np.array([ws, ws, ws, ws, 2 * np.pi])
             self.observation_space = spaces.Box(np.zeros(STATE_DIM), high, dtype=np.float64)
         else:
-            dim = 2 * N_BLOCK_KEYPOINTS + 2
-            self.observation_space = spaces.Box(0.0, ws, shape=(dim,), dtype=np.float64)
+            n = 2 * N_BLOCK_KEYPOINTS
+            low = np.concatenate([np.full(n, KEYPOINT_OBS_RANGE[0]), np.zeros(2)])
+            high = np.concatenate([np.full(n, KEYPOINT_OBS_RANGE[1]), np.full(2, ws)])
+            self.observation_space = spaces.Box(low, high, dtype=np.float64)
 
         self._space: pymunk.Space | None = None
         self._agent: pymunk.Body | None = None
@@ -356,10 +373,10 @@ class PushTEnv(gym.Env, EzPickle):
             rs = np.random.RandomState(seed=legacy_seed)
             state = np.array(
                 [
-                    rs.randint(50, 450),
-                    rs.randint(50, 450),
-                    rs.randint(100, 400),
-                    rs.randint(100, 400),
+                    rs.randint(*AGENT_DRAW_RANGE),
+                    rs.randint(*AGENT_DRAW_RANGE),
+                    rs.randint(*BLOCK_DRAW_RANGE),
+                    rs.randint(*BLOCK_DRAW_RANGE),
                     rs.randn() * 2 * np.pi - np.pi,
                 ],
                 dtype=np.float64,

@@ -432,6 +432,21 @@ def test_keypoint_observation_is_transformed_keypoints():
     assert obs.dtype == env.observation_space.dtype
 
 
+@pytest.mark.parametrize("obs_type", ["state", "keypoints"])
+@pytest.mark.parametrize("legacy", [True, False])
+def test_every_reset_draw_lies_in_the_observation_space(obs_type, legacy):
+    # An unseeded reset (as check_env does) may draw any legacy seed in [0, 25536).
+    env = PushTEnv(obs_type=obs_type, legacy=legacy)
+    workspace = gym.spaces.Box(0.0, 512.0, env.observation_space.shape, np.float64)
+    outside_workspace = 0
+    for seed in range(0, 25536, 7):
+        obs, _ = env.reset(seed=seed)
+        assert obs in env.observation_space, (seed, obs)
+        outside_workspace += obs not in workspace
+    # Keypoints of a T drawn across a wall do leave [0, 512]: the widened bounds are needed.
+    assert (outside_workspace > 0) == (obs_type == "keypoints")
+
+
 # --- rendering -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("size", [96, 512])
 def test_render_shows_goal_block_and_agent(size):
