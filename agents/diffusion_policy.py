@@ -9,6 +9,7 @@ from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.modules.denoiser_factory import make_denoiser
+from kan_policy.modules.lazy_compile import LazyCompiled
 
 OBSERVATION = "observation"
 ACTION = "action"
@@ -41,6 +42,29 @@ class DiffusionPolicy(nn.Module):
         self.scheduler = DiffusionNoiseScheduler(num_train_timesteps=config.num_train_timesteps)
         self.normalizer = LinearNormalizer()
         self.generator: torch.Generator | None = None
+        self._sampling_denoiser: LazyCompiled | None = None
+
+    def compile_for_inference(self, enabled: bool = True) -> None:
+        """Sample through a ``torch.compile``d denoiser (the whole network as one graph).
+
+        Sampling spends most of its time in the per-op overhead of a few hundred small ops per
+        denoiser call at batch 1; one compiled graph removes most of it (measured numbers in the
+        README). Compilation happens on the first sampled chunk of every new batch size (tens
+        of seconds on a CPU; ``dynamic=False``), so enable it for deployment or long
+        evaluations, not for short ones. Training (:meth:`denoise`) stays eager. Honours
+        ``KAN_POLICY_COMPILE=0`` and falls back to eager, with a warning, if the compiler fails.
+
+        Args:
+            enabled: ``False`` returns to eager sampling.
+        """
+        self._sampling_denoiser = (
+            LazyCompiled(self.denoiser.forward, dynamic=False) if enabled else None
+        )
+
+    @property
+    def compiled_for_inference(self) -> bool:
+        """Whether :meth:`compile_for_inference` is on."""
+        return self._sampling_denoiser is not None
 
     def fit_normalizer(self, observation: Tensor, action: Tensor) -> None:
         """Fit the min-max normalizer on demonstration frames.
@@ -106,8 +130,10 @@ class DiffusionPolicy(nn.Module):
         )
         nobs = nobs.to(next(self.parameters()).dtype)
 
+        denoiser = self.denoiser if self._sampling_denoiser is None else self._sampling_denoiser
+
         def denoise_fn(sample: Tensor, t: Tensor) -> Tensor:
-            return self.denoiser(sample, t, nobs)
+            return denoiser(sample, t, nobs)
 
         naction = self.scheduler.sample(
             denoise_fn,

@@ -1,4 +1,6 @@
-"""Optional, lazy ``torch.compile`` for the KAN kernels, with one process-wide switch.
+"""Optional, lazy ``torch.compile`` with one process-wide switch.
+
+Used for the KAN kernels and, on request, for a policy's whole sampling denoiser.
 
 Compilation happens on the first call that would use it (never at import or construction), only
 for float32/float16/bfloat16 inputs (float64 is for checks and always runs eagerly), and can be

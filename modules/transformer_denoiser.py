@@ -135,7 +135,15 @@ class TransformerDenoiser(nn.Module):
         cond = torch.cat((self.time_emb(steps).unsqueeze(1), self.cond_obs_emb(obs)), dim=1)
         memory = self.encoder(self.drop(cond + self.cond_pos_emb))
         x = self.drop(self.input_emb(sample) + self.pos_emb)
-        x = self.decoder(x, memory, tgt_mask=self.tgt_mask, memory_mask=self.memory_mask)
+        # Saying the mask is causal spares the decoder its data-dependent check of the mask (a
+        # graph break under torch.compile).
+        x = self.decoder(
+            x,
+            memory,
+            tgt_mask=self.tgt_mask,
+            memory_mask=self.memory_mask,
+            tgt_is_causal=self.tgt_mask is not None,
+        )
         return self.head(self.ln_f(x))
 
     def optim_groups(self, weight_decay: float) -> list[dict]:

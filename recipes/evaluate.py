@@ -93,6 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=4,
         help="episodes drawn per checkpoint in trajectories.png (default: 4)",
     )
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="sample through a torch.compile'd denoiser (faster chunks after a one-off compile "
+        "of tens of seconds per batch size; worth it for long evaluations)",
+    )
     add_runtime_arguments(parser)
     return parser
 
@@ -122,6 +128,9 @@ def load_snapshots(args: argparse.Namespace) -> list[Snapshot]:
         )
         for path, checkpoint_id in zip(paths, ids, strict=True)
     ]
+    if args.compile:
+        for snapshot in snapshots:
+            snapshot.policy.compile_for_inference()
     if len({s.env_id for s in snapshots}) > 1:
         found = ", ".join(f"{s.path}: {s.env_id}" for s in snapshots)
         raise ValueError(f"the checkpoints were trained for different envs ({found})")

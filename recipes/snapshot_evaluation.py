@@ -325,6 +325,8 @@ class ResultsFolder:
             "num_inference_steps": snapshot.policy.config.num_inference_steps,
             "sampler": snapshot.policy.config.sampler,
         }
+        if snapshot.policy.compiled_for_inference:  # absent = eager, as in older manifests
+            entry["compiled_for_inference"] = True
         name = _key_name(snapshot.key)
         stored = self.checkpoints.get(name)
         if stored is not None:
@@ -333,9 +335,10 @@ class ResultsFolder:
                     f"{self.directory} holds results of another file named {name} "
                     f"({stored['path']}); use another --out folder or remove it"
                 )
-            changed = sorted(k for k in entry if k != "path" and stored.get(k) != entry[k])
+            keys = (set(entry) | set(stored)) - {"path"}
+            changed = sorted(k for k in keys if stored.get(k) != entry.get(k))
             if changed:
-                details = ", ".join(f"{k}: {stored.get(k)!r} -> {entry[k]!r}" for k in changed)
+                details = ", ".join(f"{k}: {stored.get(k)!r} -> {entry.get(k)!r}" for k in changed)
                 raise ValueError(
                     f"{self.directory} holds episodes of {name} run with other settings "
                     f"({details}); use another --out folder or the same settings"

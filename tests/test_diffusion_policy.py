@@ -28,6 +28,7 @@ from kan_policy.agents.policy_checkpoint import (
     save_policy_snapshot,
 )
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.modules.lazy_compile import set_compile_enabled
 
 ENV_ID = "KP/PushT-v0"
 TO, TA, H = N_OBS_STEPS, N_ACTION_STEPS, HORIZON
@@ -194,3 +195,36 @@ def test_evaluate_policy_records_one_episode_per_seed():
     reset = env.reset()
     env.close()
     np.testing.assert_allclose(records[0].positions[0], reset["agent_pos"].numpy())
+
+
+@pytest.mark.parametrize("variant", ["dp_c", pytest.param("kp_c", marks=pytest.mark.slow)])
+def test_compiled_sampling_matches_eager_and_leaves_the_state_alone(variant):
+    policy = make_policy(variant).eval()
+    keys = list(policy.state_dict())
+    policy.set_sampling_seed(5)
+    eager = policy(obs_history())[0]
+    previous = set_compile_enabled(True)
+    try:
+        policy.compile_for_inference()
+        assert policy.compiled_for_inference
+        policy.set_sampling_seed(5)
+        compiled = policy(obs_history())[0]
+        compiled_fn = policy._sampling_denoiser
+        assert compiled_fn._compiled is not None and not compiled_fn._failed
+    finally:
+        set_compile_enabled(previous)
+    torch.testing.assert_close(compiled, eager, atol=0.05, rtol=0)  # px; fused float32 maths
+    assert list(policy.state_dict()) == keys
+    policy.compile_for_inference(False)
+    policy.set_sampling_seed(5)
+    assert not policy.compiled_for_inference and torch.equal(policy(obs_history())[0], eager)
+
+
+def test_compile_switch_off_keeps_sampling_eager():
+    policy = make_policy("dp_c").eval()  # the eager_kan fixture switched compilation off
+    policy.set_sampling_seed(3)
+    eager = policy(obs_history())[0]
+    policy.compile_for_inference()
+    policy.set_sampling_seed(3)
+    assert torch.equal(policy(obs_history())[0], eager)
+    assert policy._sampling_denoiser._compiled is None

@@ -183,6 +183,24 @@ def test_interrupted_folder_of_another_file_is_refused(evaluated, evaluate_main,
     assert (out / "results.json").read_bytes() == before
 
 
+def test_compiled_sampling_is_recorded_and_not_mixed_with_eager(
+    evaluated, evaluate_main, snapshot, tmp_path, capsys
+):
+    # KAN_POLICY_COMPILE=0 keeps this cheap: the flag is recorded whether or not it compiles.
+    fresh = tmp_path / "fresh"
+    assert evaluate_main(snapshot, "--episodes", 1, "--compile", "--out", fresh) == 0
+    (entry,) = json.loads((fresh / "evaluation.json").read_text())["checkpoints"].values()
+    assert entry["compiled_for_inference"] is True
+
+    _, finished = evaluated  # eager episodes: latencies of compiled ones would not compare
+    out = tmp_path / "out"
+    shutil.copytree(finished, out)
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate_main(snapshot, "--episodes", 3, "--compile", "--out", out)
+    assert exit_info.value.code == 2
+    assert "compiled_for_inference: None -> True" in capsys.readouterr().err
+
+
 def _truncated(snapshot, tmp_path):
     data = Path(snapshot).read_bytes()
     path = tmp_path / "truncated.ckpt"

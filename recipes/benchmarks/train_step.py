@@ -8,18 +8,23 @@ alike. Reported numbers are medians over the timed rounds.
 * Training step: chunk loss forward + backward, gradient clipping at 1.0, AdamW step and EMA
   update (what one ``Trainer`` optimisation step does), on a random ``[B, H]`` batch.
 * Chunk latency: one ``DiffusionPolicy`` call at batch 1 (``--inference-steps`` DDIM steps,
-  10 by default), i.e. one executed action chunk.
+  10 by default), i.e. one executed action chunk, in steady state as in a control loop: each
+  round runs ``--chunk-repeats`` consecutive chunks per variant and times all but the first
+  (which only refills the caches that the other variants' training steps evicted). ``chunk ms``
+  as trained and evaluated by default (eager network, compiled KAN kernels), ``compiled ms``
+  after ``DiffusionPolicy.compile_for_inference()`` (the whole denoiser as one graph).
 
-The KAN kernels use the library's lazy ``torch.compile`` unless ``--no-compile``; compilation
-happens in the warm-up rounds, which are not timed.
+The KAN kernels use the library's lazy ``torch.compile`` unless ``--no-compile`` (which also drops
+the ``compiled ms`` column); compilation happens in the warm-up rounds, which are not timed.
 
     python recipes/benchmarks/train_step.py [--presets cpu paper] [--batch 256] [--iters 10]
-        [--warmup 2] [--threads 2] [--variants kp_c dp_c ...] [--no-compile]
+        [--warmup 2] [--chunk-repeats 3] [--threads 2] [--variants kp_c dp_c ...] [--no-compile]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import statistics
 import time
 from collections.abc import Callable
@@ -57,8 +62,10 @@ class Subject:
     parameters: int
     train_step: Callable[[], None]
     sample_chunk: Callable[[], None]
+    sample_compiled_chunk: Callable[[], None]
     step_times: list[float] = field(default_factory=list)
     chunk_times: list[float] = field(default_factory=list)
+    compiled_chunk_times: list[float] = field(default_factory=list)
 
 
 def make_subject(
@@ -101,6 +108,8 @@ def make_subject(
     )
     obs = torch.rand(1, N_OBS_STEPS, OBS_DIM) * 512
     eval_policy = ema.module.eval()
+    compiled_policy = copy.deepcopy(eval_policy)
+    compiled_policy.compile_for_inference()
 
     def train_step() -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -112,13 +121,22 @@ def make_subject(
     def sample_chunk() -> None:
         eval_policy(obs)
 
-    return Subject(variant, preset, count_parameters(policy.denoiser), train_step, sample_chunk)
+    def sample_compiled_chunk() -> None:
+        compiled_policy(obs)
+
+    parameters = count_parameters(policy.denoiser)
+    return Subject(variant, preset, parameters, train_step, sample_chunk, sample_compiled_chunk)
 
 
 def _timed(fn: Callable[[], None]) -> float:
     start = time.perf_counter()
     fn()
     return time.perf_counter() - start
+
+
+def _steady_times(fn: Callable[[], None], repeats: int) -> list[float]:
+    fn()
+    return [_timed(fn) for _ in range(repeats - 1)]
 
 
 def run_preset(
@@ -129,29 +147,39 @@ def run_preset(
     iters: int,
     warmup: int,
     inference_steps: int,
+    compiled_chunks: bool,
+    chunk_repeats: int,
 ) -> list[Subject]:
     """Measure all ``variants`` of one preset in interleaved rounds.
 
     Returns:
-        The subjects with ``iters`` timings each.
+        The subjects with ``iters`` timings each (no compiled-chunk timings unless
+        ``compiled_chunks``).
     """
     subjects = [make_subject(v, preset, batch_size, inference_steps) for v in variants]
     for round_index in range(warmup + iters):
         steps = [_timed(s.train_step) for s in subjects]
-        with torch.no_grad():
-            chunks = [_timed(s.sample_chunk) for s in subjects]
+        chunks = [_steady_times(s.sample_chunk, chunk_repeats) for s in subjects]
+        compiled = [
+            _steady_times(s.sample_compiled_chunk, chunk_repeats) if compiled_chunks else []
+            for s in subjects
+        ]
         if round_index >= warmup:
-            for subject, step, chunk in zip(subjects, steps, chunks):
+            for subject, step, chunk, compiled_chunk in zip(
+                subjects, steps, chunks, compiled, strict=True
+            ):
                 subject.step_times.append(step)
-                subject.chunk_times.append(chunk)
+                subject.chunk_times += chunk
+                subject.compiled_chunk_times += compiled_chunk
     return subjects
 
 
 def format_table(subjects: list[Subject], batch_size: int, inference_steps: int) -> str:
-    """A fixed-width table: parameters, step time, samples/s and chunk latency (medians)."""
+    """A fixed-width table: parameters, step time, samples/s and chunk latencies (medians)."""
+    with_compiled = all(s.compiled_chunk_times for s in subjects)
     header = (
         f"{'variant':<16} {'preset':<6} {'params':>12} {'step ms':>9} "
-        f"{'samples/s':>10} {'chunk ms':>9}"
+        f"{'samples/s':>10} {'chunk ms':>9}" + (f" {'compiled ms':>11}" if with_compiled else "")
     )
     lines = [
         f"training step at B={batch_size}; chunk at B=1 with {inference_steps} DDIM steps",
@@ -161,10 +189,13 @@ def format_table(subjects: list[Subject], batch_size: int, inference_steps: int)
     for s in subjects:
         step = statistics.median(s.step_times)
         chunk = statistics.median(s.chunk_times)
-        lines.append(
+        line = (
             f"{LABELS[s.variant]:<16} {s.preset:<6} {s.parameters:>12,} {1e3 * step:>9.1f} "
             f"{batch_size / step:>10.0f} {1e3 * chunk:>9.1f}"
         )
+        if with_compiled:
+            line += f" {1e3 * statistics.median(s.compiled_chunk_times):>11.1f}"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -197,6 +228,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256, help="windows per training step")
     parser.add_argument("--iters", type=int, default=10, help="timed rounds per preset")
     parser.add_argument("--warmup", type=int, default=2, help="untimed rounds (compilation)")
+    parser.add_argument(
+        "--chunk-repeats", type=int, default=3, help="consecutive chunks per round (>= 2)"
+    )
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--inference-steps", type=int, default=10, help="DDIM steps per chunk")
     parser.add_argument("--no-compile", action="store_true", help="run the KAN kernels eagerly")
@@ -206,11 +240,13 @@ def main() -> None:
             parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.warmup < 0:
         parser.error(f"--warmup must be >= 0, got {args.warmup}")
+    if args.chunk_repeats < 2:
+        parser.error(f"--chunk-repeats must be >= 2, got {args.chunk_repeats}")
     torch.set_num_threads(args.threads)
     set_compile_enabled(not args.no_compile)
     print(
         f"threads={args.threads} compile={'off' if args.no_compile else 'on'} "
-        f"iters={args.iters} warmup={args.warmup} (medians)"
+        f"iters={args.iters} warmup={args.warmup} chunk_repeats={args.chunk_repeats} (medians)"
     )
     for preset in args.presets:
         subjects = run_preset(
@@ -220,6 +256,8 @@ def main() -> None:
             iters=args.iters,
             warmup=args.warmup,
             inference_steps=args.inference_steps,
+            compiled_chunks=not args.no_compile,
+            chunk_repeats=args.chunk_repeats,
         )
         print()
         print(format_table(subjects, args.batch, args.inference_steps))
