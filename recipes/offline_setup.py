@@ -24,6 +24,7 @@ from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.rollout import EnvFactory
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
+from kan_policy.envs.demo_collection import collect_demos_command
 
 PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
 VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
@@ -85,8 +86,34 @@ def make_demonstrations(cfg: DictConfig) -> tuple[TensorDict, dict[str, Any]]:
         generate_seed=cfg.data.collect_seed,
         generate_workers=cfg.data.workers,
     )
+    check_demonstrations_match(dataset.metadata, cfg, dataset.data_path)
     rows = dataset[:].select("observation", "action", "episode")
     return rows, dataset.metadata
+
+
+def check_demonstrations_match(metadata: dict[str, Any], cfg: DictConfig, path: Path) -> None:
+    """An expert dataset found on disk must be the one ``data.episodes``/``collect_seed`` name.
+
+    Otherwise a run would silently train on, and report, other data than its config says (e.g.
+    100 demos left from an earlier collection when the config asks for 200).
+
+    Raises:
+        ValueError: With the two ways out: the matching overrides, or the regeneration command.
+    """
+    if metadata.get("source") != "expert" or "seed" not in metadata:
+        return  # imported or hand-made data: the collection settings do not describe it
+    found = (int(metadata["n_episodes"]), int(metadata["seed"]))
+    if found == (cfg.data.episodes, cfg.data.collect_seed):
+        return
+    episodes, seed = found
+    command = collect_demos_command(cfg.env, cfg.data.episodes, cfg.data.collect_seed, path.parent)
+    raise ValueError(
+        f"{path} holds {episodes} expert episodes collected with seed {seed}, but the config asks "
+        f"for data.episodes={cfg.data.episodes} data.collect_seed={cfg.data.collect_seed}. Train "
+        f"on it with data.episodes={episodes} data.collect_seed={seed} "
+        "(data.max_train_episodes=K uses its first K episodes), or regenerate it with:\n"
+        f"  {command} --overwrite"
+    )
 
 
 def select_train_episodes(rows: TensorDict, max_episodes: int) -> TensorDict:

@@ -31,7 +31,7 @@ TINY_MODEL_OVERRIDES = {
 }
 
 
-def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0):
+def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0, metadata_fields=()):
     """A dataset in the on-disk format of the expert demos (no simulation: milliseconds)."""
     rng = np.random.default_rng(seed)
     episodes = []
@@ -52,7 +52,7 @@ def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0):
             }
         )
     assert set(episodes[0]) == set(EPISODE_COLUMNS)
-    metadata = {"env_id": ENV_ID, "source": "expert"}
+    metadata = {"env_id": ENV_ID, "source": "expert", **dict(metadata_fields)}
     write_dataset(concat_episodes(episodes), metadata, Path(root) / dataset_name(ENV_ID))
 
 
@@ -191,6 +191,18 @@ def test_batch_not_divisible_by_processes_fails_before_anything_runs(data_root, 
     result = _run([*command, "processes=3"], cwd=tmp_path, timeout=120)
     assert result.returncode != 0
     assert "divisible by processes=3" in result.stderr, result.stderr[-2000:]
+    assert not (tmp_path / "run").exists()
+
+
+def test_dataset_of_other_collection_settings_fails_before_anything_runs(tmp_path):
+    # As left by an earlier collection of 3 episodes with seed 0; the config asks for 200.
+    _write_synthetic_pusht_dataset(tmp_path / "data", metadata_fields={"seed": 0})
+    command = _recipe_command("kp_c", tmp_path / "run", tmp_path / "data")
+    result = _run(command, cwd=tmp_path, timeout=120)
+    assert result.returncode != 0
+    assert "holds 3 expert episodes collected with seed 0" in result.stderr, result.stderr[-2000:]
+    assert "data.episodes=3 data.collect_seed=0" in result.stderr
+    assert "--episodes 200 --seed 0" in result.stderr and "--overwrite" in result.stderr
     assert not (tmp_path / "run").exists()
 
 
