@@ -201,6 +201,7 @@ def test_evaluate_policy_records_one_episode_per_seed():
 def test_compiled_sampling_matches_eager_and_leaves_the_state_alone(variant):
     policy = make_policy(variant).eval()
     keys = list(policy.state_dict())
+    weights = {k: v.clone() for k, v in policy.denoiser.state_dict().items()}
     policy.set_sampling_seed(5)
     eager = policy(obs_history())[0]
     previous = set_compile_enabled(True)
@@ -211,13 +212,25 @@ def test_compiled_sampling_matches_eager_and_leaves_the_state_alone(variant):
         compiled = policy(obs_history())[0]
         compiled_fn = policy._sampling_denoiser
         assert compiled_fn._compiled is not None and not compiled_fn._failed
+        # In-place weight updates (EMA, load_state_dict) must reach the compiled graph.
+        with torch.no_grad():
+            for parameter in policy.denoiser.parameters():
+                parameter.mul_(1.1)
+        policy.set_sampling_seed(5)
+        compiled_updated = policy(obs_history())[0]
     finally:
         set_compile_enabled(previous)
     torch.testing.assert_close(compiled, eager, atol=0.05, rtol=0)  # px; fused float32 maths
-    assert list(policy.state_dict()) == keys
     policy.compile_for_inference(False)
+    assert not policy.compiled_for_inference
     policy.set_sampling_seed(5)
-    assert not policy.compiled_for_inference and torch.equal(policy(obs_history())[0], eager)
+    eager_updated = policy(obs_history())[0]
+    assert not torch.allclose(eager_updated, eager, atol=1.0)
+    torch.testing.assert_close(compiled_updated, eager_updated, atol=0.05, rtol=0)
+    policy.denoiser.load_state_dict(weights)
+    assert list(policy.state_dict()) == keys
+    policy.set_sampling_seed(5)
+    assert torch.equal(policy(obs_history())[0], eager)
 
 
 def test_compile_switch_off_keeps_sampling_eager():
