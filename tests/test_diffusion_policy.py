@@ -161,18 +161,18 @@ def test_snapshot_round_trip_and_refusals(tmp_path):
         load_policy_snapshot(tmp_path / "missing.ckpt")
 
 
+def make_eval_env(first_seed, num_envs, render, max_steps=10):
+    return kan_policy.envs.make_env(
+        ENV_ID, num_envs=num_envs, seed=first_seed, n_obs_steps=TO, max_steps=max_steps
+    )
+
+
 def test_evaluate_policy_records_one_episode_per_seed():
     policy = make_policy()
-
-    def make_env(first_seed, num_envs, render):
-        return kan_policy.envs.make_env(
-            ENV_ID, num_envs=num_envs, seed=first_seed, n_obs_steps=TO, max_steps=10
-        )
-
     labels = EpisodeLabels(checkpoint_id="c", checkpoint_step=3, variant="DP-C", task="PushT")
     records, videos = evaluate_policy(
         policy,
-        make_env,
+        make_eval_env,
         start_seed=100000,
         episodes=3,
         num_envs=2,
@@ -195,6 +195,26 @@ def test_evaluate_policy_records_one_episode_per_seed():
     reset = env.reset()
     env.close()
     np.testing.assert_allclose(records[0].positions[0], reset["agent_pos"].numpy())
+
+
+def test_evaluate_policy_keeps_the_thread_count(monkeypatch):
+    import torchrl
+
+    # Closing a batched env raises the threads towards their count at torchrl's import.
+    monkeypatch.setattr(torchrl, "_THREAD_POOL_INIT", 8)
+    assert torch.get_num_threads() == 1  # the single_thread fixture
+    evaluate_policy(
+        make_policy(),
+        make_eval_env,
+        start_seed=100000,
+        episodes=4,
+        num_envs=2,
+        max_steps=3,
+        dt=0.1,
+        settings=PUSHT_METRIC_SETTINGS,
+        progress=False,
+    )
+    assert torch.get_num_threads() == 1
 
 
 @pytest.mark.parametrize("variant", ["dp_c", pytest.param("kp_c", marks=pytest.mark.slow)])

@@ -73,6 +73,21 @@ class InferenceTimer:
             handle.remove()
 
 
+def _close_keeping_threads(env: EnvBase) -> None:
+    """``env.close()`` without its side effect on torch's intra-op thread count.
+
+    Closing a TorchRL batched env sets the process's threads (up to their number when torchrl
+    was imported, even for a ``SerialEnv`` that never lowered them). That undid ``threads=1``
+    after the first evaluation round: with two such processes on 2 cores, later rounds ran ~4x
+    slower and training after an in-training evaluation ran oversubscribed.
+    """
+    threads = torch.get_num_threads()
+    try:
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+
+
 def _first_done_index(done: torch.Tensor) -> np.ndarray:
     """Index of the first ``True`` along time for each env ``(n, T) -> (n,)`` (T-1 if none)."""
     done = done.cpu().numpy()
@@ -150,7 +165,7 @@ def evaluate_policy(
                         break_when_all_done=True,
                     )
             finally:
-                env.close()
+                _close_keeping_threads(env)
             round_records = _round_records(
                 rollout, round_seeds, dt=dt, settings=settings, labels=labels, timer=timer
             )
