@@ -77,7 +77,8 @@ def _close_keeping_threads(env: EnvBase) -> None:
     """``env.close()`` without its side effect on torch's intra-op thread count.
 
     Closing a TorchRL batched env sets the process's threads (up to their number when torchrl
-    was imported, even for a ``SerialEnv`` that never lowered them). That undid ``threads=1``
+    was imported: the ``ParallelEnv`` thread accounting of pytorch/rl#1848, applied to a
+    ``SerialEnv`` too, which never lowered them). That undid ``threads=1``
     after the first evaluation round: with two such processes on 2 cores, later rounds ran ~4x
     slower and training after an in-training evaluation ran oversubscribed.
     """
