@@ -67,6 +67,11 @@ class LazyCompiled:
         self._compiled: Callable[..., Any] | None = None
         self._failed = False
 
+    def __getstate__(self) -> dict[str, Any]:
+        # The compiled function wraps the original ``fn``: a copy (deepcopy, pickle) must compile
+        # its own ``fn`` (e.g. the copied module's bound ``forward``), never reuse this one.
+        return {**self.__dict__, "_compiled": None, "_failed": False}
+
     def uses_compiled(self, x: torch.Tensor) -> bool:
         """Whether a call with first argument ``x`` goes through the compiled function."""
         return (

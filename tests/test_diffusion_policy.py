@@ -1,5 +1,6 @@
 """DiffusionPolicy, its TensorDict actor, chunked execution in TorchRL envs, snapshots, rollouts."""
 
+import copy
 import dataclasses
 import math
 import re
@@ -238,6 +239,10 @@ def test_compiled_sampling_matches_eager_and_leaves_the_state_alone(variant):
                 parameter.mul_(1.1)
         policy.set_sampling_seed(5)
         compiled_updated = policy(obs_history())[0]
+        # A copy (e.g. an EMA copy) compiles its own denoiser, never samples through this one.
+        clone = copy.deepcopy(policy)
+        assert clone._sampling_denoiser._compiled is None
+        assert clone._sampling_denoiser.eager.__self__ is clone.denoiser
     finally:
         set_compile_enabled(previous)
     torch.testing.assert_close(compiled, eager, atol=0.05, rtol=0)  # px; fused float32 maths
