@@ -39,7 +39,10 @@ class DiffusionPolicy(nn.Module):
             preset=config.preset,
             overrides=config.denoiser_overrides,
         )
-        self.scheduler = DiffusionNoiseScheduler(num_train_timesteps=config.num_train_timesteps)
+        self.scheduler = DiffusionNoiseScheduler(
+            num_train_timesteps=config.num_train_timesteps,
+            prediction_type=config.prediction_type,
+        )
         self.normalizer = LinearNormalizer()
         self.generator: torch.Generator | None = None
         self._sampling_denoiser: LazyCompiled | None = None
@@ -91,7 +94,7 @@ class DiffusionPolicy(nn.Module):
             raise ValueError(f"{name} must have last dimension {size}, got shape {tuple(x.shape)}")
 
     def denoise(self, noisy_action: Tensor, timestep: Tensor, nobs: Tensor) -> Tensor:
-        """Predict the noise of normalized action chunks.
+        """Denoiser output for normalized noisy chunks (noise, x0 or v: ``config.prediction_type``).
 
         Args:
             noisy_action: ``(B, H, A)`` normalized noisy actions.
@@ -99,7 +102,7 @@ class DiffusionPolicy(nn.Module):
             nobs: ``(B, To, Do)`` normalized observations.
 
         Returns:
-            ``(B, H, A)`` predicted noise.
+            ``(B, H, A)`` prediction in normalized action units.
         """
         return self.denoiser(noisy_action, timestep, nobs)
 

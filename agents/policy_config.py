@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-SAMPLERS = ("ddim", "ddpm")
+from kan_policy.agents.noise_scheduler import PREDICTION_TYPES, SAMPLERS
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,8 @@ class DiffusionPolicyConfig:
         num_train_timesteps: Diffusion steps of the training schedule (Diffusion Policy: 100).
         num_inference_steps: Denoising steps at inference (DDIM: 10-16 is enough).
         sampler: ``"ddim"`` (deterministic given the initial noise) or ``"ddpm"``.
+        prediction_type: What the denoiser is trained to output: ``"epsilon"`` (the noise,
+            Diffusion Policy's default), ``"sample"`` (the clean chunk x0) or ``"v_prediction"``.
         denoiser_overrides: Field overrides of the preset (e.g. ``{"down_dims": [32, 64, 128]}``).
         env_id: Environment the policy was trained for (checked when evaluating a checkpoint).
     """
@@ -40,6 +42,7 @@ class DiffusionPolicyConfig:
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
     sampler: str = "ddim"
+    prediction_type: str = "epsilon"
     denoiser_overrides: Mapping[str, Any] = field(default_factory=dict)
     env_id: str | None = None
 
@@ -60,6 +63,10 @@ class DiffusionPolicyConfig:
             )
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(
+                f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}"
+            )
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
             raise ValueError(
                 f"num_inference_steps must be in [1, num_train_timesteps="

@@ -33,6 +33,7 @@ class PolicyConfig:
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
     sampler: str = "ddim"
+    prediction_type: str = "epsilon"  # "epsilon" (DP), "sample" (x0) or "v_prediction"
 
 
 @dataclass

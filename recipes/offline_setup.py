@@ -187,6 +187,7 @@ def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> Diffus
         num_train_timesteps=cfg.policy.num_train_timesteps,
         num_inference_steps=cfg.policy.num_inference_steps,
         sampler=cfg.policy.sampler,
+        prediction_type=cfg.policy.prediction_type,
         env_id=cfg.env,
     )
 
