@@ -76,13 +76,18 @@ class TrainConfig:
 
 @dataclass
 class EvalConfig:
-    """Rollouts: the final test and the periodic checks during training."""
+    """Rollouts: the final test and the periodic checks during training.
+
+    The test seeds only report; everything that selects (the evaluations during training, the
+    choice of checkpoints or settings when tuning) runs on the held-out validation seeds.
+    """
 
     episodes: int = 50
     start_seed: int = 100000  # Diffusion Policy's Push-T test seeds 100000..100049
     max_steps: int = 300
     num_envs: int = 25  # envs stepped together (one batched forward per chunk)
     during_training_episodes: int = 10
+    validation_start_seed: int = 200000  # held-out validation seeds 200000.. (never test seeds)
 
 
 @dataclass
@@ -166,5 +171,15 @@ def validate(cfg: Any) -> None:
         raise ValueError(
             f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
         )
-    if cfg.eval.start_seed < 0:
-        raise ValueError(f"eval.start_seed must be >= 0, got {cfg.eval.start_seed}")
+    for key in ("start_seed", "validation_start_seed"):
+        if cfg.eval[key] < 0:
+            raise ValueError(f"eval.{key} must be >= 0, got {cfg.eval[key]}")
+    test = range(cfg.eval.start_seed, cfg.eval.start_seed + cfg.eval.episodes)
+    validation_start = cfg.eval.validation_start_seed
+    validation = range(validation_start, validation_start + cfg.eval.during_training_episodes)
+    if validation and test and validation.start < test.stop and test.start < validation.stop:
+        raise ValueError(
+            f"eval.validation_start_seed={validation_start} makes the validation seeds "
+            f"{validation.start}..{validation.stop - 1} overlap the test seeds "
+            f"{test.start}..{test.stop - 1}: selection must not see the test seeds"
+        )

@@ -103,14 +103,14 @@ def run(cfg: DictConfig) -> dict | None:
     )
     ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
 
-    # EVALUATION during training (rank 0): success on the first test seeds, EMA weights.
+    # EVALUATION during training (rank 0): EMA weights on the validation seeds (it selects).
     make_env = make_eval_env_factory(cfg.env, policy_config.n_obs_steps, cfg.eval.max_steps)
 
     def evaluate_during_training(ema_policy: DiffusionPolicy) -> dict[str, float]:
         records, _ = evaluate_policy(
             ema_policy,
             make_env,
-            start_seed=cfg.eval.start_seed,
+            start_seed=cfg.eval.validation_start_seed,
             episodes=cfg.eval.during_training_episodes,
             num_envs=min(cfg.eval.num_envs, cfg.eval.during_training_episodes),
             max_steps=cfg.eval.max_steps,
