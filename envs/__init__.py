@@ -17,12 +17,12 @@ PUSHT_MAX_EPISODE_STEPS = 300
 
 _REGISTRATIONS: dict[str, dict[str, Any]] = {
     "KP/PushT-v0": {
-        "entry_point": "kan_policy.envs.pusht:PushTEnv",
+        "entry_point": "kan_policy.envs.pusht.env:PushTEnv",
         "max_episode_steps": PUSHT_MAX_EPISODE_STEPS,
         "kwargs": {"obs_type": "state"},
     },
     "KP/PushTKeypoints-v0": {
-        "entry_point": "kan_policy.envs.pusht:PushTEnv",
+        "entry_point": "kan_policy.envs.pusht.env:PushTEnv",
         "max_episode_steps": PUSHT_MAX_EPISODE_STEPS,
         "kwargs": {"obs_type": "keypoints"},
     },

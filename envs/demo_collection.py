@@ -106,14 +106,14 @@ def expert_policy_spec(env_id: str) -> PolicySpec:
         env_id: ``"KP/PushT-v0"`` or ``"KP/PushTKeypoints-v0"``.
 
     Returns:
-        A :class:`PolicySpec` for :class:`~kan_policy.envs.pusht_expert.PushTExpert`.
+        A :class:`PolicySpec` for :class:`~kan_policy.envs.pusht.expert.PushTExpert`.
 
     Raises:
         ValueError: No expert exists for ``env_id``.
     """
     if env_id not in ("KP/PushT-v0", "KP/PushTKeypoints-v0"):
         raise ValueError(f"env_id must be 'KP/PushT-v0' or 'KP/PushTKeypoints-v0', got {env_id!r}")
-    from kan_policy.envs.pusht_expert import PushTExpert
+    from kan_policy.envs.pusht.expert import PushTExpert
 
     return PolicySpec(PushTExpert, "PushTExpert", PushTExpert.VERSION)
 

@@ -294,7 +294,7 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
         if source == "human":
             return (
                 f"{head} Import Diffusion Policy's pusht_cchi_v7_replay.zarr with "
-                f"kan_policy.envs.pusht_zarr.import_pusht_zarr(zarr_path, env_id={env_id!r}, "
+                f"kan_policy.envs.pusht.dp_zarr.import_pusht_zarr(zarr_path, env_id={env_id!r}, "
                 f"root={str(self.root)!r})."
             )
         command = collect_demos_command(env_id, episodes, seed, self.root)

@@ -11,7 +11,7 @@ from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectori
 from kan_policy.agents.evaluation.protocol import ProtocolResult, evaluate_protocol
 from kan_policy.agents.evaluation.records import EpisodeRecord
 from kan_policy.agents.evaluation.video import write_mp4
-from kan_policy.envs.pusht import GOAL_POSE, TEE_OUTLINE, tee_to_world
+from kan_policy.envs.pusht.env import GOAL_POSE, TEE_OUTLINE, tee_to_world
 
 PUSHT_VIDEO_FPS = 10.0  # the control rate, so videos play in real time
 BAR_METRICS = ("success", "execution_time", "curvature")

@@ -16,8 +16,8 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env, data_equivalence
 
 import kan_policy.envs  # noqa: F401  (registers the ids)
-from kan_policy.envs import pusht
-from kan_policy.envs.pusht import PushTEnv
+from kan_policy.envs.pusht import env as pusht
+from kan_policy.envs.pusht.env import PushTEnv
 
 ENV_IDS = ["KP/PushT-v0", "KP/PushTKeypoints-v0"]
 # DP's numbers (diffusion_policy/env/pusht/pusht_env.py), written out here independently of the env.
@@ -124,7 +124,7 @@ def test_make_via_module_prefix_in_fresh_interpreter_and_lazy_imports():
 def test_registered_specs():
     for env_id, dim in zip(ENV_IDS, (5, 20)):
         spec = gym.spec(env_id)
-        assert spec.entry_point == "kan_policy.envs.pusht:PushTEnv"
+        assert spec.entry_point == "kan_policy.envs.pusht.env:PushTEnv"
         assert spec.max_episode_steps == 300
         assert gym.make(env_id).observation_space.shape == (dim,)
 
@@ -450,7 +450,7 @@ def test_every_reset_draw_lies_in_the_observation_space(obs_type, legacy):
 # --- rendering -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("size", [96, 512])
 def test_render_shows_goal_block_and_agent(size):
-    from kan_policy.envs.pusht_rendering import AGENT_RGB, BLOCK_RGB, GOAL_RGB
+    from kan_policy.envs.pusht.rendering import AGENT_RGB, BLOCK_RGB, GOAL_RGB
 
     env = PushTEnv(render_mode="rgb_array", render_size=size, legacy=False)
     env.reset(options={"reset_to_state": [100.0, 400.0, 380.0, 120.0, 0.0]})

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import kan_policy.envs  # noqa: F401
-from kan_policy.envs.pusht_expert import PushTExpert
+from kan_policy.envs.pusht.expert import PushTExpert
 
 # Tuning used reset seeds 0..2 and 1000..1059 only; both sets below were never looked at.
 QUICK_SEEDS = range(300000, 300010)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kan_policy.envs.pusht import PushTEnv
-from kan_policy.envs.pusht_tracking import tracking_targets
+from kan_policy.envs.pusht.env import PushTEnv
+from kan_policy.envs.pusht.tracking import tracking_targets
 
 
 def min_jerk(start, end, n):

@@ -11,7 +11,7 @@ import zarr
 from torchrl.data.datasets import load_dataset
 
 from kan_policy.envs.dataset_catalog import register_kp_datasets
-from kan_policy.envs.pusht_zarr import import_pusht_zarr
+from kan_policy.envs.pusht.dp_zarr import import_pusht_zarr
 
 register_kp_datasets()
 

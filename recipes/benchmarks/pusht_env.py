@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import kan_policy.envs  # noqa: F401  (registers KP/*)
-from kan_policy.envs.pusht import tee_to_world
+from kan_policy.envs.pusht.env import tee_to_world
 
 ENV_ID = "KP/PushT-v0"
 _BLOCK_COG_LOCAL = np.array([[0.0, 45.0]])
@@ -79,7 +79,7 @@ def measure_expert_demos(n_steps: int) -> dict[str, float]:
         "expert_mean_success_length": steps}``.
     """
     from kan_policy.envs.demo_collection import run_episode
-    from kan_policy.envs.pusht_expert import PushTExpert
+    from kan_policy.envs.pusht.expert import PushTExpert
 
     env = gym.make(ENV_ID)
     n_episodes = max(2, n_steps // 2000)

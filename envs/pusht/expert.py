@@ -11,7 +11,7 @@ import numpy as np
 import pymunk
 import shapely
 
-from kan_policy.envs.pusht import (
+from kan_policy.envs.pusht.env import (
     AGENT_RADIUS,
     BLOCK_MASS,
     GOAL_POSE,
@@ -24,7 +24,7 @@ from kan_policy.envs.pusht import (
     block_goal_coverage,
     tee_to_world,
 )
-from kan_policy.envs.pusht_tracking import tracking_targets
+from kan_policy.envs.pusht.tracking import tracking_targets
 
 # The block rotates about its centre of gravity (block-local px), as DP sets it.
 _COG_LOCAL = np.array([0.0, 45.0])

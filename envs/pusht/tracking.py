@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kan_policy.envs.pusht import K_P, K_V, N_SUBSTEPS, SIM_DT
+from kan_policy.envs.pusht.env import K_P, K_V, N_SUBSTEPS, SIM_DT
 
 # Longest path (control steps) one solve handles (an approach across the table takes ~40).
 _MAX_STEPS = 256

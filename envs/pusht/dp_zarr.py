@@ -7,7 +7,7 @@ converts it into the project's dataset format (:mod:`kan_policy.envs.demo_datase
 
 * ``observation``: ``state`` for ``KP/PushT-v0``; ``keypoint.reshape(18) ++ state[:2]`` for
   ``KP/PushTKeypoints-v0``, as DP's low-dim Push-T. These are DP's keypoints, not the ones
-  ``KP/PushTKeypoints-v0`` computes (see ``kan_policy.envs.pusht_keypoints``).
+  ``KP/PushTKeypoints-v0`` computes (see ``kan_policy.envs.pusht.keypoints``).
 * ``next.observation`` / ``next.agent_pos``: the next row of the same episode; the last row of an
   episode repeats its own values (DP does not store the final state).
 * ``next.coverage`` / ``next.reward`` / ``next.is_success``: recomputed from the next state with
@@ -25,7 +25,7 @@ import zarr
 
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 from kan_policy.envs.demo_dataset import concat_episodes, write_dataset
-from kan_policy.envs.pusht import SUCCESS_THRESHOLD, block_goal_coverage
+from kan_policy.envs.pusht.env import SUCCESS_THRESHOLD, block_goal_coverage
 
 _OBS_TYPES = {"KP/PushT-v0": "state", "KP/PushTKeypoints-v0": "keypoints"}
 

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import EzPickle
 
-from kan_policy.envs.pusht_keypoints import farthest_point_keypoints
+from kan_policy.envs.pusht.keypoints import farthest_point_keypoints
 
 _arbiter_count = pymunk._chipmunk_cffi.lib.cpArbiterGetCount
 
@@ -57,7 +57,7 @@ TEE_OUTLINE = np.array(
         (-60.0, 30.0),
     ]
 )
-#: Our 9 block keypoints (block-local px), computed once; see `pusht_keypoints`.
+#: Our 9 block keypoints (block-local px), computed once; see `keypoints`.
 TEE_KEYPOINTS = farthest_point_keypoints([TEE_BAR, TEE_STEM], N_BLOCK_KEYPOINTS)
 #: `reset`'s draw ranges (px, high end exclusive), as DP: agent x, y and block origin x, y.
 AGENT_DRAW_RANGE = (50, 450)
@@ -145,7 +145,7 @@ class PushTEnv(gym.Env, EzPickle):
     `obs_type="keypoints"` (`KP/PushTKeypoints-v0`): `Box(low, high, (20,), float64)`: the 9 block
     keypoints in world px, flattened as ``[x0, y0, ..., x8, y8]``, then the agent position, as DP's
     low-dim Push-T (without DP's visibility mask). The keypoints are ours (`TEE_KEYPOINTS`,
-    farthest-point sampled on the T, see `kan_policy.envs.pusht_keypoints`), not DP's exact ones.
+    farthest-point sampled on the T, see `kan_policy.envs.pusht.keypoints`), not DP's exact ones.
 
     | Num   | Observation                  | Min | Max | Type (Unit) |
     |-------|------------------------------|-----|-----|-------------|
@@ -432,7 +432,7 @@ class PushTEnv(gym.Env, EzPickle):
             return None
         if self._space is None:
             raise ResetNeeded("PushTEnv.render called before reset(); call reset() first")
-        from kan_policy.envs.pusht_rendering import render_pusht_frame
+        from kan_policy.envs.pusht.rendering import render_pusht_frame
 
         block_pose = self._block_pose()
         return render_pusht_frame(

@@ -1,0 +1,1 @@
+"""Push-T: Diffusion Policy's planar pushing task (env, scripted expert, importer, rendering)."""
