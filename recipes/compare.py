@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fcntl
 import json
 import math
 import os
@@ -50,12 +51,21 @@ from snapshot_evaluation import (
     set_threads,
 )
 
+from kan_policy.agents.evaluation.bootstrap import render_intervals_markdown
+from kan_policy.agents.evaluation.paper_tables import (
+    CLAIM_METRICS,
+    paper_claims,
+    paper_table_i_pusht,
+    paper_table_iii,
+)
 from kan_policy.agents.evaluation.protocol import (
     HEADLINE_RULE,
     SELECTION_RULES,
+    TABLE_METRICS,
     TABLE_PAIRS,
     ProtocolResult,
     evaluate_protocol,
+    format_number,
     render_table_markdown,
     select_checkpoints,
     summarise_checkpoints,
@@ -70,17 +80,6 @@ from kan_policy.agents.evaluation.records import (
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 DEFAULT_VARIANTS = ("dp_c", "kp_c", "dp_t", "kp_t")
 WALL_TIME_FILE = "wall_time.json"
-
-#: The KAN Policy paper's Table I, Push-T rows: method -> metric ("success" in %, "execution_time"
-#: in s, "curvature", "dsj") -> value. Deliberately EMPTY: we do not have the paper's numbers.
-#: A maintainer copying them from the paper fills this in; the table then shows them and their
-#: relative improvements next to ours.
-PAPER_TABLE_I_PUSHT: dict[str, dict[str, float]] = {
-    "DP-C": {},
-    "KP-C": {},
-    "DP-T": {},
-    "KP-T": {},
-}
 
 
 @dataclass(frozen=True)
@@ -212,13 +211,15 @@ def intermediate_snapshots(run_dir: Path, final_step: int) -> list[Path]:
 class WallClock:
     """Seconds spent per phase, accumulated over every session of one ``--out`` folder.
 
-    A rerun that resumes adds its own time, so the reported total is the cost of the whole
-    comparison, not of the last session.
+    A rerun that resumes adds its own time, and processes that share ``--out`` (variants run in
+    parallel) each add theirs: the file is updated under a lock by adding this session's time to
+    what is stored, never by overwriting it. The total is therefore the summed time of all
+    sessions and processes (with two processes side by side, about twice the elapsed time).
 
     Attributes:
         training: Training plus the recipe's evaluation of the final snapshot, s.
         evaluation: Evaluation of the earlier snapshots, s.
-        sessions: Number of sessions accumulated.
+        sessions: Number of sessions (processes) accumulated.
     """
 
     training: float = 0.0
@@ -240,10 +241,25 @@ class WallClock:
         except (json.JSONDecodeError, TypeError) as error:
             raise ValueError(f"{path}: not a wall-time file ({error})") from error
 
-    def save(self, path: Path) -> None:
-        """Write the clock as JSON."""
+    def add_to(self, path: Path) -> WallClock:
+        """Add this session's time to the clock stored at ``path``; returns the new total.
+
+        Raises:
+            ValueError: If ``path`` is not a wall-time file (it is left as it is).
+        """
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(dataclasses.asdict(self)))
+        with path.with_name(path.name + ".lock").open("w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            stored = WallClock.load(path)
+            merged = WallClock(
+                training=stored.training + self.training,
+                evaluation=stored.evaluation + self.evaluation,
+                sessions=stored.sessions + self.sessions,
+            )
+            tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(dataclasses.asdict(merged)))
+            tmp.replace(path)
+        return merged
 
 
 class TrainingInterruptedError(Exception):
@@ -300,8 +316,9 @@ def train_and_evaluate(
 
 
 def paper_reference(task: str, methods: Sequence[str]) -> dict[tuple[str, str], dict[str, float]]:
-    """:data:`PAPER_TABLE_I_PUSHT` keyed like protocol results (empty values show as ``—``)."""
-    return {(task, m): dict(PAPER_TABLE_I_PUSHT.get(m, {})) for m in methods}
+    """The paper's Table I (Push-T) keyed like protocol results (methods it lacks show ``—``)."""
+    table = paper_table_i_pusht()
+    return {(task, m): dict(table.get(m, {})) for m in methods}
 
 
 def protocol_results(
@@ -325,8 +342,10 @@ def best_checkpoint_records(
 
 def render_report(
     results_by_rule: Mapping[str, Mapping[tuple[str, str], ProtocolResult]],
+    records: Sequence[EpisodeRecord],
     methods: Sequence[str],
     settings_lines: Sequence[str],
+    top_k: int,
 ) -> str:
     """``table.md``: the headline table with the paper block, then the other rules, then notes."""
     headline = results_by_rule[HEADLINE_RULE]
@@ -334,7 +353,6 @@ def render_report(
     present = set(methods)
     pairs = [pair for pair in TABLE_PAIRS if set(pair) <= present]
     paper = {key: value for task in tasks for key, value in paper_reference(task, methods).items()}
-    filled = any(PAPER_TABLE_I_PUSHT.get(m) for m in methods)
     parts = [
         "# Push-T: KAN Policy vs Diffusion Policy (paper Table I layout)",
         "",
@@ -343,16 +361,32 @@ def render_report(
         f"## Headline: {HEADLINE_RULE} selection",
         "",
         render_table_markdown(headline, methods=methods, pairs=pairs, paper=paper),
-        "Paper columns: the KAN Policy paper's Table I (Push-T) values. "
-        + (
-            "Copied into recipes/compare.py (PAPER_TABLE_I_PUSHT)."
-            if filled
-            else "NOT FILLED IN ('—'): we do not have them; a maintainer can add them to "
-            "PAPER_TABLE_I_PUSHT in recipes/compare.py."
-        )
-        + " Compare with the paper on relative improvements only: absolute Cur and DSJ depend "
-        "on units and conventions the paper does not state.",
+        "Paper columns: the KAN Policy paper's Table I (Push-T), as transcribed in "
+        "kan_policy/agents/evaluation/paper_tables.json (Cur as printed, in 1/m). Compare with "
+        "the paper on relative improvements only: absolute Cur and DSJ depend on units and "
+        "conventions the paper does not state.",
+        "",
+        "## Confidence intervals and the paper's claims (headline selection)",
+        "",
+        render_intervals_markdown(
+            records,
+            methods=methods,
+            pairs=pairs,
+            metrics=TABLE_METRICS,
+            claims=paper_claims(),
+            claim_metrics=CLAIM_METRICS,
+            k=top_k,
+        ),
+        "The claims are the paper's averages over its simulation tasks; here they are tested on "
+        "Push-T alone. Smoothness is read as the mean of the Cur and DSJ improvements.",
     ]
+    ablation = {m: v for m, v in paper_table_iii().items() if m.replace(" ", "") in present}
+    if any("+" in method for method in ablation):
+        parts += ["", "Paper Table III (module ablation, Push-T presumably):", ""]
+        parts += [
+            f"- {method}: " + ", ".join(f"{k} {format_number(v)}" for k, v in values.items())
+            for method, values in ablation.items()
+        ]
     for rule, results in results_by_rule.items():
         if rule != HEADLINE_RULE:
             parts += [
@@ -423,9 +457,9 @@ def describe_settings(
         f"{plan.evaluation.start_seed}..{plan.evaluation.seeds[-1]}, cap "
         f"{plan.evaluation.max_steps} steps (dt 0.1 s), {cfg.policy.num_inference_steps} "
         f"{cfg.policy.sampler.upper()} steps, sampling seed 0.",
-        f"- Wall time: {clock.total / 60:.1f} min (training and final evaluation "
-        f"{clock.training / 60:.1f} min, earlier snapshots {clock.evaluation / 60:.1f} min; "
-        f"{clock.sessions} session(s)) on {plan.device} "
+        f"- Wall time: {clock.total / 60:.1f} min summed over sessions and parallel processes "
+        f"(training and final evaluation {clock.training / 60:.1f} min, earlier snapshots "
+        f"{clock.evaluation / 60:.1f} min; {clock.sessions} session(s)) on {plan.device} "
         f"({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads: "
         f"{torch.get_num_threads()}).",
         f"- Overrides: {', '.join(plan.overrides) or 'none'}.",
@@ -458,7 +492,7 @@ def write_comparison(
     save_records_json(records, out / "results.json")
     save_records_csv(records, out / "results.csv")
     results_by_rule = protocol_results(records, top_k)
-    text = render_report(results_by_rule, methods, settings_lines)
+    text = render_report(results_by_rule, records, methods, settings_lines, top_k)
     (out / "table.md").write_text(text)
     (out / "protocol.json").write_text(json.dumps(protocol_json(results_by_rule), indent=2))
     first_seed = min(r.training_seed for r in records)
@@ -578,12 +612,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     clock_path = plan.out / WALL_TIME_FILE
     try:
-        clock = WallClock.load(clock_path)
+        WallClock.load(clock_path)  # a corrupt file stops the run before any work
     except ValueError as error:
         parser.error(str(error))
-    clock.sessions += 1
+    session = WallClock(sessions=1)
     try:
-        records = train_and_evaluate(plan, configs, clock=clock, progress=not args.no_progress)
+        records = train_and_evaluate(plan, configs, clock=session, progress=not args.no_progress)
     except (KeyboardInterrupt, TrainingInterruptedError):
         print(
             f"\ninterrupted: finished work is kept under {plan.out}; rerun the same command to "
@@ -592,7 +626,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 130
     finally:
-        clock.save(clock_path)
+        clock = session.add_to(clock_path)
     first = next(iter(configs.values()))
     settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
     methods = [VARIANT_LABELS[v] for v in plan.variants]

@@ -77,7 +77,7 @@ def compare(monkeypatch):
     return compare
 
 
-def test_report_has_table_i_layout_improvements_and_an_empty_paper_block(compare, tmp_path):
+def test_report_has_table_i_layout_improvements_the_paper_block_and_intervals(compare, tmp_path):
     records = synthetic_records()
     text = compare.write_comparison(
         records, tmp_path, methods=METHODS, top_k=1, settings_lines=["- Wall time: 1.0 min"]
@@ -93,7 +93,11 @@ def test_report_has_table_i_layout_improvements_and_an_empty_paper_block(compare
     assert "+20.0 %" in kp_t_row.split("|")[4]
     for method in METHODS:
         assert f"| {TASK} | {method} |" in headline
-    assert "Paper Success" in headline and "NOT FILLED IN" in headline
+    assert "Paper Success" in headline
+    # The paper's Table I: KP-C 84.7 % vs DP-C 76.7 % success -> +10.4 %.
+    assert kp_c_row.split("|")[7].strip() == "+10.4 %"
+    assert "## Confidence intervals and the paper's claims" in text
+    assert "KP-C vs DP-C, success +6.06 % (paper)" in text
     assert "- Wall time: 1.0 min" in text
     # "last" selects the step-20 checkpoint everywhere: 0 % success, 30 s.
     last = text.split("## last selection")[1]
@@ -109,16 +113,6 @@ def test_report_has_table_i_layout_improvements_and_an_empty_paper_block(compare
     assert len(load_records_json(tmp_path / "results.json")) == len(records)
     for figure in ("trajectories.png", "metrics.png"):
         assert (tmp_path / figure).stat().st_size > 0
-
-
-def test_filled_paper_numbers_appear_next_to_ours(compare, tmp_path, monkeypatch):
-    monkeypatch.setitem(compare.PAPER_TABLE_I_PUSHT, "KP-C", {"success": 80.0})
-    monkeypatch.setitem(compare.PAPER_TABLE_I_PUSHT, "DP-C", {"success": 40.0})
-    text = compare.write_comparison(synthetic_records(), tmp_path, methods=METHODS, top_k=1)
-    headline = text.split("## max selection")[0]
-    (kp_c_row,) = [line for line in headline.splitlines() if "| KP-C vs DP-C |" in line]
-    assert kp_c_row.split("|")[7].strip() == "+100.0 %"  # (80 - 40) / 40
-    assert "NOT FILLED IN" not in headline
 
 
 def test_variant_prefixed_overrides_reach_only_their_variant(compare):
@@ -160,6 +154,22 @@ def test_run_config_shares_data_seeds_budget_and_test_episodes(compare, tmp_path
         50,
     )
     assert cfg.eval.during_training_episodes == 0
+
+
+def test_processes_sharing_an_output_folder_add_up_their_wall_time(compare, tmp_path):
+    # Two processes (e.g. --variants dp_c kp_c and --variants dp_t kp_t) start, both before the
+    # other has written anything; each adds its own time when it ends.
+    path = tmp_path / compare.WALL_TIME_FILE
+    first = compare.WallClock(training=100.0, evaluation=10.0, sessions=1)
+    second = compare.WallClock(training=50.0, evaluation=5.0, sessions=1)
+    first.add_to(path)
+    total = second.add_to(path)
+    assert (total.training, total.evaluation, total.sessions) == (150.0, 15.0, 2)
+    assert compare.WallClock.load(path) == total
+    path.write_text("not json")
+    with pytest.raises(ValueError, match="not a wall-time file"):
+        first.add_to(path)
+    assert path.read_text() == "not json"
 
 
 def test_intermediate_snapshots_leave_out_the_final_step(compare, tmp_path):
