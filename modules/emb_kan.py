@@ -2,6 +2,7 @@
 
 import math
 
+import torch
 from torch import Tensor, nn
 
 from kan_policy.modules.kan_linear import KANLinear
@@ -20,13 +21,22 @@ class OverlapPatchEmbed1d(nn.Module):
         embed_dim: Token width ``D``.
         kernel_size: Patch size (odd sizes keep the patches centred).
         stride: Patch stride ``s``.
+        device: Device of all parameters.
+        dtype: Floating dtype of all parameters.
 
     Shapes:
         ``(B, C_in, L) -> (B, L_patch, D)``.
     """
 
     def __init__(
-        self, in_channels: int, embed_dim: int, kernel_size: int = 3, stride: int = 2
+        self,
+        in_channels: int,
+        embed_dim: int,
+        kernel_size: int = 3,
+        stride: int = 2,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
         for name, value in (
@@ -37,12 +47,28 @@ class OverlapPatchEmbed1d(nn.Module):
         ):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+        factory = {"device": device, "dtype": dtype}
         self.proj = nn.Conv1d(
-            in_channels, embed_dim, kernel_size, stride=stride, padding=kernel_size // 2
+            in_channels,
+            embed_dim,
+            kernel_size,
+            stride=stride,
+            padding=kernel_size // 2,
+            **factory,
         )
-        self.norm = nn.LayerNorm(embed_dim)
+        self.norm = nn.LayerNorm(embed_dim, **factory)
+        self._init_proj()
+
+    def _init_proj(self) -> None:
+        kernel_size, embed_dim = self.proj.kernel_size[0], self.proj.out_channels
         nn.init.normal_(self.proj.weight, 0.0, math.sqrt(2.0 / (kernel_size * embed_dim)))
         nn.init.zeros_(self.proj.bias)
+
+    def reset_parameters(self) -> None:
+        """Re-initialise as the constructor does (e.g. after ``to_empty``)."""
+        self.proj.reset_parameters()
+        self._init_proj()
+        self.norm.reset_parameters()
 
     def num_patches(self, length: int) -> int:
         """``L_patch`` of eq. (4) for an input of ``length`` time steps."""
@@ -86,6 +112,8 @@ class EmbKANBlock(nn.Module):
         grid_size: KANLinear grid intervals ``G``.
         spline_order: KANLinear spline order ``k``.
         base_activation: KANLinear base activation class.
+        device: Device of all parameters and buffers.
+        dtype: Floating dtype of all parameters and buffers.
 
     Shapes:
         ``(tokens (B, L, D), cond (B, cond_dim)) -> (B, D, L)``.
@@ -98,12 +126,16 @@ class EmbKANBlock(nn.Module):
         grid_size: int = 5,
         spline_order: int = 4,
         base_activation: type[nn.Module] = nn.Mish,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
         if isinstance(cond_dim, bool) or not isinstance(cond_dim, int) or cond_dim < 1:
             raise ValueError(f"cond_dim must be an int >= 1, got {cond_dim!r}")
         self.dim = dim
         self.cond_dim = cond_dim
+        factory = {"device": device, "dtype": dtype}
         self.kan = KANLinear(
             dim,
             dim,
@@ -111,9 +143,16 @@ class EmbKANBlock(nn.Module):
             grid_size=grid_size,
             spline_order=spline_order,
             base_activation=base_activation,
+            **factory,
         )
-        self.norm = nn.LayerNorm(dim)
-        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * dim))
+        self.norm = nn.LayerNorm(dim, **factory)
+        self.cond_encoder = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * dim, **factory))
+
+    def reset_parameters(self) -> None:
+        """Re-initialise as the constructor does (e.g. after ``to_empty``)."""
+        self.kan.reset_parameters()
+        self.norm.reset_parameters()
+        self.cond_encoder[1].reset_parameters()
 
     def forward(self, tokens: Tensor, cond: Tensor) -> Tensor:
         """Apply the block.
@@ -154,6 +193,8 @@ class EmbKAN(nn.Module):
         grid_size: KANLinear grid intervals.
         spline_order: KANLinear spline order.
         base_activation: KANLinear base activation class.
+        device: Device of all parameters and buffers.
+        dtype: Floating dtype of all parameters and buffers.
 
     Shapes:
         ``(x (B, C_in, L), cond (B, cond_dim)) -> (B, C_out, L_patch)``, ``L_patch`` of eq. (4).
@@ -169,10 +210,23 @@ class EmbKAN(nn.Module):
         grid_size: int = 5,
         spline_order: int = 4,
         base_activation: type[nn.Module] = nn.Mish,
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        self.patch_embed = OverlapPatchEmbed1d(in_channels, out_channels, kernel_size, stride)
-        self.block = EmbKANBlock(out_channels, cond_dim, grid_size, spline_order, base_activation)
+        factory = {"device": device, "dtype": dtype}
+        self.patch_embed = OverlapPatchEmbed1d(
+            in_channels, out_channels, kernel_size, stride, **factory
+        )
+        self.block = EmbKANBlock(
+            out_channels, cond_dim, grid_size, spline_order, base_activation, **factory
+        )
+
+    def reset_parameters(self) -> None:
+        """Re-initialise as the constructor does (e.g. after ``to_empty``)."""
+        self.patch_embed.reset_parameters()
+        self.block.reset_parameters()
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
         """Apply patch embedding and the Emb-KAN block.

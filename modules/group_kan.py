@@ -1,8 +1,11 @@
 """GroupKAN: KAT's Group-KAN MLP block (eq. (8) of the KAN Policy paper)."""
 
+import math
+
+import torch
 from torch import Tensor, nn
 
-from kan_policy.modules.group_rational import GroupRational
+from kan_policy.modules.group_rational import KAT_NUM_GROUPS, GroupRational
 
 
 class GroupKAN(nn.Module):
@@ -20,9 +23,13 @@ class GroupKAN(nn.Module):
         in_features: Input width ``C_in`` (divisible by ``num_groups``).
         hidden_features: Hidden width (divisible by ``num_groups``); defaults to ``in_features``.
         out_features: Output width; defaults to ``in_features``.
-        num_groups: Rational groups of ``K1`` and ``K2``.
+        num_groups: Rational groups of ``K1`` and ``K2``; must divide ``in_features`` and
+            ``hidden_features``. Defaults to the largest such divisor up to KAT's default
+            ``KAT_NUM_GROUPS`` (8; e.g. 3 for ``GroupKAN(3)``, 4 for ``GroupKAN(12)``).
         drop: Dropout probability after each rational.
         formula: Rational formula, ``"paper"`` or ``"kat_kernel"`` (see ``GroupRational``).
+        device: Device of all parameters.
+        dtype: Floating dtype of all parameters.
 
     Shapes:
         ``(..., C_in) -> (..., out_features)``.
@@ -33,10 +40,12 @@ class GroupKAN(nn.Module):
         in_features: int,
         hidden_features: int | None = None,
         out_features: int | None = None,
-        num_groups: int = 8,
+        num_groups: int | None = None,
         drop: float = 0.0,
         *,
         formula: str = "paper",
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
         hidden_features = in_features if hidden_features is None else hidden_features
@@ -44,16 +53,31 @@ class GroupKAN(nn.Module):
         for name, width in (("in_features", in_features), ("hidden_features", hidden_features)):
             if isinstance(width, bool) or not isinstance(width, int) or width < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {width!r}")
-            if isinstance(num_groups, int) and num_groups >= 1 and width % num_groups:
-                raise ValueError(f"{name}={width} must be divisible by num_groups={num_groups}")
+        common = math.gcd(in_features, hidden_features)
+        if num_groups is None:
+            num_groups = max(g for g in range(1, KAT_NUM_GROUPS + 1) if common % g == 0)
+        elif isinstance(num_groups, bool) or not isinstance(num_groups, int) or num_groups < 1:
+            raise ValueError(f"num_groups must be None or an int >= 1, got {num_groups!r}")
+        elif common % num_groups:
+            valid = [g for g in range(1, common + 1) if common % g == 0]
+            raise ValueError(
+                f"num_groups={num_groups} must divide in_features={in_features} and "
+                f"hidden_features={hidden_features}; valid values: {valid}"
+            )
         if not 0.0 <= drop < 1.0:
             raise ValueError(f"drop must be in [0, 1), got {drop!r}")
-        self.act1 = GroupRational(num_groups, init="identity", formula=formula)
+        factory = {"device": device, "dtype": dtype}
+        self.act1 = GroupRational(num_groups, init="identity", formula=formula, **factory)
         self.drop1 = nn.Dropout(drop)
-        self.fc1 = nn.Linear(in_features, hidden_features)
-        self.act2 = GroupRational(num_groups, init="gelu", formula=formula)
+        self.fc1 = nn.Linear(in_features, hidden_features, **factory)
+        self.act2 = GroupRational(num_groups, init="gelu", formula=formula, **factory)
         self.drop2 = nn.Dropout(drop)
-        self.fc2 = nn.Linear(hidden_features, out_features)
+        self.fc2 = nn.Linear(hidden_features, out_features, **factory)
+
+    def reset_parameters(self) -> None:
+        """Re-initialise as the constructor does (e.g. after ``to_empty``)."""
+        for layer in (self.act1, self.fc1, self.act2, self.fc2):
+            layer.reset_parameters()
 
     def forward(self, x: Tensor) -> Tensor:
         """Apply the block.

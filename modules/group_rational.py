@@ -8,6 +8,7 @@ from kan_policy.modules.lazy_compile import LazyCompiled
 
 FORMULAS = ("paper", "kat_kernel")
 INIT_MODES = ("identity", "gelu", "swish")
+KAT_NUM_GROUPS = 8  # KAT_Group's default number of groups
 
 # Coefficients (a_0..a_5 ; b_1..b_4) for order (5, 4), least-squares fits on 6001 uniform points
 # of [-3, 3] in float64 (linearised start, then Levenberg-Marquardt on the true residual), made
@@ -53,6 +54,12 @@ FITTED_INITS: dict[str, dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] 
         ),
     },
 }
+
+
+# Where the fitted "gelu" init stays within GELU_INIT_TOLERANCE of exact GELU (float64, measured
+# on a 1e-4 grid; tests/test_kan_module_conventions.py keeps it and the class docstring true).
+GELU_INIT_TOLERANCE = 1e-2
+GELU_INIT_RANGES = {"paper": (-3.29, 3.29), "kat_kernel": (-3.27, 3.48)}
 
 
 def _sign_unit_at_zero(u: Tensor) -> Tensor:
@@ -148,19 +155,33 @@ _RATIONAL_BACKWARD = LazyCompiled(_rational_backward)
 
 
 class _GroupRationalFunction(torch.autograd.Function):
-    """Group rational on ``(M, g, D)`` with an analytic backward (one fused pass when compiled)."""
+    """Group rational on ``(M, g, D)`` with an analytic backward (one fused pass when compiled).
+
+    ``forward`` + ``setup_context`` form with a generated vmap rule, so ``torch.func`` transforms
+    (``vmap``, ``grad``, ``jacrev``) compose with it. The backward is written in torch ops: a
+    plain ``backward()`` runs its compiled version; when autograd records it (``create_graph=True``
+    or nested ``torch.func.grad``) it runs eagerly, so double backward is exact.
+    """
+
+    generate_vmap_rule = True
 
     @staticmethod
-    def forward(ctx, x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool) -> Tensor:
-        ctx.save_for_backward(x, numerator, denominator)
-        ctx.kat_kernel = kat_kernel
+    def forward(x: Tensor, numerator: Tensor, denominator: Tensor, kat_kernel: bool) -> Tensor:
         return _RATIONAL_FORWARD(x, numerator, denominator, kat_kernel)
 
     @staticmethod
-    @torch.autograd.function.once_differentiable
+    def setup_context(ctx, inputs: tuple, output: Tensor) -> None:
+        x, numerator, denominator, kat_kernel = inputs
+        ctx.save_for_backward(x, numerator, denominator)
+        ctx.kat_kernel = kat_kernel
+
+    @staticmethod
     def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
         x, numerator, denominator = ctx.saved_tensors
-        dx, grad_num, grad_den = _RATIONAL_BACKWARD(
+        # Grad mode is on here only if this backward is itself differentiated; the compiled
+        # kernel has no backward of its own, the eager ops do.
+        backward = _rational_backward if torch.is_grad_enabled() else _RATIONAL_BACKWARD
+        dx, grad_num, grad_den = backward(
             x, grad.contiguous(), numerator, denominator, ctx.kat_kernel
         )
         return dx, grad_num, grad_den, None
@@ -229,12 +250,25 @@ class GroupRational(nn.Module):
     are computed in float32. Inputs beyond ``±finfo.max ** (1 / (max(m, n) + 1))`` (2.6e6 in
     float32) are clamped so no power overflows: no inf/NaN for any finite input.
 
+    The ``"gelu"`` init is GELU only near the origin: within 1e-2 of exact GELU on
+    [-3.29, 3.29] (``formula="paper"``) or [-3.27, 3.48] (``"kat_kernel"``); beyond, the two
+    drift apart fast (paper formula: ``R(5) = 1.0``, ``R(10) = -6.3``), so feed it normalised
+    inputs (KP-T's head sits after the transformer's final LayerNorm). The swish fit shares the
+    limitation (both tails of an order-(5, 4) rational grow with the same slope ``a_5 / |b_4|``).
+
+    Works with ``torch.func`` (``vmap``, ``grad``, ``jacrev``, ``functional_call``) and
+    ``torch.compile(fullgraph=True)``; double backward is exact (no forward-mode AD: ``jvp``/
+    ``jacfwd`` raise). Follows the factory-kwarg convention (``device=``, ``dtype=``, meta device,
+    ``to_empty`` + ``reset_parameters``).
+
     Args:
         num_groups: Number of channel groups ``g``.
         order: ``(m, n)``: degrees of numerator and denominator.
         init: ``"identity"``, ``"gelu"`` or ``"swish"`` (coefficients fitted for ``formula`` on
             [-3, 3]; see ``FITTED_INITS``).
         formula: ``"paper"`` or ``"kat_kernel"``.
+        device: Device of the coefficients.
+        dtype: Floating dtype of the coefficients (computation is at least float32).
 
     Attributes:
         numerator: ``(g, m + 1)``, coefficients ``a_0 .. a_m``.
@@ -243,10 +277,13 @@ class GroupRational(nn.Module):
 
     def __init__(
         self,
-        num_groups: int = 8,
+        num_groups: int = KAT_NUM_GROUPS,
         order: tuple[int, int] = (5, 4),
         init: str = "gelu",
         formula: str = "paper",
+        *,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
         if isinstance(num_groups, bool) or not isinstance(num_groups, int) or num_groups < 1:
@@ -267,9 +304,18 @@ class GroupRational(nn.Module):
         self.order = (int(order[0]), int(order[1]))
         self.init = init
         self.formula = formula
-        num, den = initial_coefficients(init, formula, self.order)
-        self.numerator = nn.Parameter(torch.tensor(num).repeat(num_groups, 1))
-        self.denominator = nn.Parameter(torch.tensor(den).repeat(num_groups, 1))
+        m, n = self.order
+        factory = {"device": device, "dtype": dtype}
+        self.numerator = nn.Parameter(torch.empty(num_groups, m + 1, **factory))
+        self.denominator = nn.Parameter(torch.empty(num_groups, n, **factory))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Set every group's coefficients to the ``init`` mode's (no-op on the meta device)."""
+        num, den = initial_coefficients(self.init, self.formula, self.order)
+        with torch.no_grad():
+            self.numerator.copy_(torch.tensor(num).expand_as(self.numerator))
+            self.denominator.copy_(torch.tensor(den).expand_as(self.denominator))
 
     def forward(self, x: Tensor) -> Tensor:
         """Apply ``R`` channel-group-wise.

@@ -127,8 +127,8 @@ class KANLinear(nn.Module):
                 f"got {base_activation!r}"
             )
         factory = {"device": device, "dtype": dtype}
-        knots = uniform_knots(grid_size, spline_order, self.grid_range, **factory)
-        self.register_buffer("grid", knots.expand(in_features, -1).contiguous())
+        num_knots = grid_size + 2 * spline_order + 1
+        self.register_buffer("grid", torch.empty(in_features, num_knots, **factory))
         num_bases = grid_size + spline_order
         self.base_weight = nn.Parameter(torch.empty(out_features, in_features, **factory))
         self.spline_weight = nn.Parameter(
@@ -146,19 +146,24 @@ class KANLinear(nn.Module):
         """Efficient-kan's init: kaiming-uniform base and scaler, splines fitted to small noise.
 
         The spline coefficients are the least-squares (minimum-norm) fit of random curves of
-        amplitude ``scale_noise / G`` sampled at the ``G + 1`` inner knots.
+        amplitude ``scale_noise / G`` sampled at the ``G + 1`` inner knots. The grid buffer is
+        rewritten to the constructor's uniform knots, so ``module.to_empty(device=...)`` followed
+        by ``reset_parameters()`` gives a valid layer; on the meta device nothing is computed.
         """
+        k = self.spline_order
+        knots = uniform_knots(self.grid_size, k, self.grid_range, dtype=self.grid.dtype)
+        grid = knots.expand(self.in_features, -1)
         nn.init.kaiming_uniform_(self.base_weight, a=math.sqrt(5) * self.scale_base)
         with torch.no_grad():
-            grid = self.grid.detach().to("cpu", torch.float64)
-            k = self.spline_order
-            points = grid[:, k:-k].T  # (G + 1, in)
-            noise = (torch.rand(points.shape[0], self.in_features, self.out_features) - 0.5) * (
-                self.scale_noise / self.grid_size
-            )
-            design = uniform_bspline_basis(points, grid, k).transpose(0, 1)  # (in, G+1, G+k)
-            coeff = torch.linalg.lstsq(design, noise.double().transpose(0, 1)).solution
-            self.spline_weight.copy_(coeff.permute(2, 0, 1))
+            self.grid.copy_(grid)
+            if not self.spline_weight.is_meta:
+                grid = grid.double()
+                points = grid[:, k:-k].T  # (G + 1, in)
+                noise = torch.rand(points.shape[0], self.in_features, self.out_features) - 0.5
+                noise = noise * (self.scale_noise / self.grid_size)
+                design = uniform_bspline_basis(points, grid, k).transpose(0, 1)  # (in, G+1, G+k)
+                coeff = torch.linalg.lstsq(design, noise.double().transpose(0, 1)).solution
+                self.spline_weight.copy_(coeff.permute(2, 0, 1))
         nn.init.kaiming_uniform_(self.spline_scaler, a=math.sqrt(5) * self.scale_spline)
         if self.bias is not None:
             bound = 1.0 / math.sqrt(self.in_features)

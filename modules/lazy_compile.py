@@ -3,7 +3,8 @@
 Used for the KAN kernels and, on request, for a policy's whole sampling denoiser.
 
 Compilation happens on the first call that would use it (never at import or construction), only
-for float32/float16/bfloat16 inputs (float64 is for checks and always runs eagerly), and can be
+for float32/float16/bfloat16 inputs (float64 is for checks and always runs eagerly) outside
+``torch.func`` transforms (inside ``vmap``/``grad`` the eager function runs), and can be
 switched off with :func:`set_compile_enabled` or the environment variable
 ``KAN_POLICY_COMPILE=0``. If the compiler backend fails (e.g. no C++ compiler), the function
 warns once and stays eager.
@@ -79,6 +80,9 @@ class LazyCompiled:
             and not self._failed
             and x.dtype in _COMPILED_DTYPES
             and not torch.compiler.is_compiling()
+            # Under torch.func transforms (vmap, grad, ...) inputs are wrapped tensors that the
+            # compiled graph was not traced for; the eager ops compose with every transform.
+            and not torch._C._are_functorch_transforms_active()
         )
 
     def __call__(self, x: torch.Tensor, *args: Any) -> Any:
