@@ -25,7 +25,7 @@ class GroupKAN(nn.Module):
         out_features: Output width; defaults to ``in_features``.
         num_groups: Rational groups of ``K1`` and ``K2``; must divide ``in_features`` and
             ``hidden_features``. Defaults to the largest such divisor up to KAT's default
-            ``KAT_NUM_GROUPS`` (8; e.g. 3 for ``GroupKAN(3)``, 4 for ``GroupKAN(12)``).
+            ``KAT_NUM_GROUPS`` (8; e.g. 3 for ``GroupKAN(3)``, 6 for ``GroupKAN(12)``).
         drop: Dropout probability after each rational.
         formula: Rational formula, ``"paper"`` or ``"kat_kernel"`` (see ``GroupRational``).
         device: Device of all parameters.

@@ -57,9 +57,10 @@ FITTED_INITS: dict[str, dict[str, tuple[tuple[float, ...], tuple[float, ...]]]] 
 
 
 # Where the fitted "gelu" init stays within GELU_INIT_TOLERANCE of exact GELU (float64, measured
-# on a 1e-4 grid; tests/test_kan_module_conventions.py keeps it and the class docstring true).
+# on a 1e-4 grid, rounded inward to 0.01; tests/test_kan_module_conventions.py keeps these, the
+# class docstring and the README true).
 GELU_INIT_TOLERANCE = 1e-2
-GELU_INIT_RANGES = {"paper": (-3.29, 3.29), "kat_kernel": (-3.27, 3.48)}
+GELU_INIT_RANGES = {"paper": (-3.28, 3.28), "kat_kernel": (-3.27, 3.47)}
 
 
 def _sign_unit_at_zero(u: Tensor) -> Tensor:
@@ -251,7 +252,7 @@ class GroupRational(nn.Module):
     float32) are clamped so no power overflows: no inf/NaN for any finite input.
 
     The ``"gelu"`` init is GELU only near the origin: within 1e-2 of exact GELU on
-    [-3.29, 3.29] (``formula="paper"``) or [-3.27, 3.48] (``"kat_kernel"``); beyond, the two
+    [-3.28, 3.28] (``formula="paper"``) or [-3.27, 3.47] (``"kat_kernel"``); beyond, the two
     drift apart fast (paper formula: ``R(5) = 1.0``, ``R(10) = -6.3``), so feed it normalised
     inputs (KP-T's head sits after the transformer's final LayerNorm). The swish fit shares the
     limitation (both tails of an order-(5, 4) rational grow with the same slope ``a_5 / |b_4|``).

@@ -150,3 +150,32 @@ def test_group_rational_double_backward_equals_the_reference_formula():
         lambda x: group_rational_function(x, module.numerator, module.denominator, False)
     )
     assert torch.allclose(second_derivative(module), reference)
+
+
+def _compiled_equals_eager(name: str, with_grads: bool) -> None:
+    module, inputs = _case(name)
+    compiled = torch.compile(module, fullgraph=True)
+    if not with_grads:
+        with torch.no_grad():
+            assert torch.allclose(compiled(*inputs), module(*inputs), atol=1e-5)
+        return
+    results = []
+    for fn in (module, compiled):
+        leaves = [x.clone().requires_grad_() for x in inputs]
+        out = fn(*leaves)
+        grads = torch.autograd.grad(out.square().sum(), (*leaves, *module.parameters()))
+        results.append((out, *grads))
+    for eager, compiled_value in zip(*results):
+        assert torch.allclose(compiled_value, eager, rtol=1e-4, atol=1e-5)
+
+
+def test_compile_fullgraph_equals_eager_group_rational():
+    torch._dynamo.reset()
+    _compiled_equals_eager("group_rational", with_grads=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", CASES)
+def test_compile_fullgraph_equals_eager_with_gradients(name):
+    torch._dynamo.reset()
+    _compiled_equals_eager(name, with_grads=True)

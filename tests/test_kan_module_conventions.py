@@ -69,7 +69,7 @@ def test_group_rational_dtype_kwarg_equals_conversion():
 
 
 @pytest.mark.parametrize(
-    ("width", "groups"), [(3, 3), (12, 4), (10, 5), (7, 7), (11, 1), (16, 8), (256, 8)]
+    ("width", "groups"), [(3, 3), (12, 6), (10, 5), (7, 7), (11, 1), (16, 8), (256, 8)]
 )
 def test_group_kan_default_groups_are_the_largest_valid_divisor_up_to_8(width, groups):
     block = GroupKAN(width)
