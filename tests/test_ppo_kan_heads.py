@@ -5,7 +5,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
-from torchrl.collectors import SyncDataCollector
+from torchrl.collectors import Collector
 from torchrl.envs import GymEnv
 from torchrl.modules import MLP, OneHotCategorical, ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
@@ -67,7 +67,7 @@ def test_ppo_on_cartpole_with_kan_actor_and_group_kan_value_head():
     loss = ClipPPOLoss(actor, value, entropy_coeff=1e-3)
     loss.make_value_estimator(gamma=0.99, lmbda=0.95)  # GAE, vmap on (TorchRL's default)
     optimizer = torch.optim.Adam(loss.parameters(), lr=3e-4)
-    collector = SyncDataCollector(env, actor, frames_per_batch=64, total_frames=4 * 64)
+    collector = Collector(env, actor, frames_per_batch=64, total_frames=4 * 64)
     before = [p.detach().clone() for p in value.parameters()]
     for batch in collector:
         for _ in range(2):
