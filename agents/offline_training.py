@@ -20,13 +20,14 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
-from torchrl.checkpoint import Checkpoint, CheckpointRotation
+from torchrl.checkpoint import CheckpointRotation
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import Logger
 from torchrl.trainers import LRSchedulerHook, Trainer, TrainerHookBase
 from torchrl.trainers.trainers import DefaultOptimizationStepper
 from typing_extensions import override
 
+from kan_policy.agents.checkpoint_integrity import VerifiedCheckpoint
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.policy_checkpoint import save_policy_snapshot
@@ -384,7 +385,7 @@ def make_offline_trainer(
     rotation = None
     checkpoint = None
     if checkpoint_dir is not None:
-        checkpoint = Checkpoint(format="directory")
+        checkpoint = VerifiedCheckpoint(format="directory")
         rotation = CheckpointRotation(checkpoint_dir, keep_last=2)
     metadata = dict(checkpoint_metadata or {})
     trainer = Trainer(

@@ -4,10 +4,14 @@ A snapshot is a ``torchrl.checkpoint.Checkpoint`` archive (one ZIP file, written
 tensors stored as TensorDict memmaps and read without unpickling) holding one component,
 ``policy`` (the state dict of a :class:`DiffusionPolicy`, normalizer included), and manifest
 metadata ``kan_policy`` with the policy config and provenance (step, training seed, env id).
+Every file's size and SHA-256 are recorded and checked on load
+(:mod:`~kan_policy.agents.checkpoint_integrity`), and non-finite weights are refused, so a
+corrupt snapshot raises ``ValueError`` naming it instead of loading zeros or NaN.
 """
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -15,6 +19,7 @@ from typing import Any
 import torch
 from torchrl.checkpoint import Checkpoint, CheckpointError
 
+from kan_policy.agents.checkpoint_integrity import VerifiedCheckpoint
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 
@@ -43,7 +48,7 @@ def save_policy_snapshot(
         }
     }
     path = Path(path)
-    return Checkpoint(format="archive", policy=policy).save(path, metadata=metadata)
+    return VerifiedCheckpoint(format="archive", policy=policy).save(path, metadata=metadata)
 
 
 def read_snapshot_metadata(path: str | Path) -> dict[str, Any]:
@@ -87,7 +92,8 @@ def load_policy_snapshot(
         ``(policy in eval mode, metadata)``.
 
     Raises:
-        ValueError: Wrong file, another env or variant, or a corrupted payload.
+        ValueError: Wrong file, another env or variant, a corrupted payload (truncated or
+            altered files, a broken archive) or non-finite weights; the message names ``path``.
     """
     metadata = read_snapshot_metadata(path)
     config = DiffusionPolicyConfig.from_dict(metadata["policy_config"])
@@ -97,9 +103,18 @@ def load_policy_snapshot(
         raise ValueError(f"{path} holds variant {config.denoiser!r}, not {expected_denoiser!r}")
     policy = DiffusionPolicy(config)
     try:
-        Checkpoint(policy=policy).load(path, map_location=map_location)
-    except (CheckpointError, RuntimeError, KeyError, OSError) as error:
+        VerifiedCheckpoint(policy=policy).load(path, map_location=map_location)
+    except (CheckpointError, RuntimeError, KeyError, OSError, zipfile.BadZipFile) as error:
         raise ValueError(f"could not load the weights of {path}: {error}") from error
+    non_finite = [
+        k
+        for k, v in policy.state_dict().items()
+        if v.is_floating_point() and not v.isfinite().all()
+    ]
+    if non_finite:
+        raise ValueError(
+            f"{path} holds non-finite (NaN/inf) values in {non_finite[:5]}; refusing it"
+        )
     if map_location is not None:
         policy.to(map_location)
     return policy.eval(), metadata

@@ -30,8 +30,9 @@ from offline_setup import (
 )
 from omegaconf import DictConfig
 from torch.nn.parallel import DistributedDataParallel
-from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
+from torchrl.checkpoint import Checkpoint
 
+from kan_policy.agents.checkpoint_integrity import newest_checkpoint
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
@@ -201,7 +202,12 @@ def run(cfg: DictConfig) -> dict | None:
 
 
 def _resume_point(checkpoint_dir: Path, identity: dict, resume: bool) -> Path | None:
-    """Latest resume checkpoint of this run, after checking it was made with the same config."""
+    """Newest resume checkpoint of this run, verified and checked to have the same config.
+
+    Raises:
+        ValueError: ``resume=false`` with checkpoints present, another config, or a corrupt
+            newest checkpoint (:class:`CorruptCheckpointError`, naming it).
+    """
     if not checkpoint_dir.is_dir() or not any(checkpoint_dir.iterdir()):
         return None
     if not resume:
@@ -209,7 +215,9 @@ def _resume_point(checkpoint_dir: Path, identity: dict, resume: bool) -> Path | 
             f"{checkpoint_dir} already holds checkpoints and resume=false: pick another run_dir "
             "or remove that folder (nothing was overwritten)"
         )
-    path = resolve_checkpoint_path(checkpoint_dir)
+    path = newest_checkpoint(checkpoint_dir)  # a corrupt newest one is an error, not skipped
+    if path is None:
+        return None
     stored = Checkpoint.manifest(path).get("metadata", {}).get("kan_policy_run")
     if stored != identity:
         changed = sorted(

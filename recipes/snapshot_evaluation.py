@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from kan_policy.agents.evaluation.records import (
 )
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.envs.file_digest import file_sha256
 
 #: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
 SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")
@@ -247,15 +247,7 @@ def load_snapshot(
         variant=VARIANT_LABELS.get(policy.config.denoiser, policy.config.denoiser),
         task=env_id,
     )
-    return Snapshot(path, policy, env_id, labels, _file_sha256(path))
-
-
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    return Snapshot(path, policy, env_id, labels, file_sha256(path))
 
 
 # ----------------------------------------------------------------------------- results folder
