@@ -137,8 +137,9 @@ def test_damaged_older_checkpoint_does_not_block_resuming_the_newest(run_copy):
 def test_unreadable_newest_manifest_is_an_error_not_a_fallback(run_copy):
     older, newest = _checkpoints(run_copy)
     (newest / "manifest.json").write_text("{")
-    with pytest.raises(CorruptCheckpointError, match="manifest"):
+    with pytest.raises(CorruptCheckpointError, match="manifest") as error:
         newest_checkpoint(run_copy / "checkpoints")
+    assert older.name in str(error.value)
 
 
 def test_recipe_resume_point_refuses_a_corrupt_newest_checkpoint(run_copy, monkeypatch):
