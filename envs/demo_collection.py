@@ -36,6 +36,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from kan_policy.envs.seeding import SEED_LIMIT, check_seed_range
 
 EPISODE_SEED_STRIDE = 1_000_000
 STAGING_SUFFIX = ".staging"
@@ -97,6 +98,30 @@ class _Attempt:
 def attempt_seed(seed: int, attempt: int) -> int:
     """Reset seed of attempt ``attempt`` in a collection with seed ``seed`` (see module doc)."""
     return seed * EPISODE_SEED_STRIDE + attempt
+
+
+def default_max_attempts(n_episodes: int) -> int:
+    """Attempts a collection of ``n_episodes`` successes makes before giving up."""
+    return 10 * n_episodes + 100
+
+
+def check_collection_seed(seed: int, n_episodes: int, max_attempts: int | None = None) -> None:
+    """Raises ValueError unless every reset seed the collection may use is a valid env seed.
+
+    Args:
+        seed: Collection seed.
+        n_episodes: Successful episodes wanted.
+        max_attempts: Attempt limit; default :func:`default_max_attempts`.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an int >= 0, got {seed!r}")
+    attempts = max_attempts if max_attempts is not None else default_max_attempts(n_episodes)
+    largest = (SEED_LIMIT - attempts) // EPISODE_SEED_STRIDE
+    name = (
+        f"collection seed {seed} (attempt k resets with seed * {EPISODE_SEED_STRIDE} + k, "
+        f"up to {attempts} attempts; the largest valid collection seed is {largest})"
+    )
+    check_seed_range(attempt_seed(seed, 0), attempts, name=name)
 
 
 def expert_policy_spec(env_id: str) -> PolicySpec:
@@ -205,13 +230,14 @@ def collect_demos(
     Args:
         env_id: Gymnasium id, e.g. ``"KP/PushT-v0"``.
         n_episodes: Successful episodes wanted (>= 1).
-        seed: Collection seed (>= 0); attempt ``k`` uses reset seed ``seed * 1_000_000 + k``.
+        seed: Collection seed (>= 0); attempt ``k`` uses reset seed ``seed * 1_000_000 + k``,
+            which must stay below 2**32 (see :func:`check_collection_seed`).
         root: Dataset root; default :func:`~kan_policy.envs.dataset_catalog.default_dataset_root`.
         name: Dataset name; default ``dataset_name(env_id, "expert")``.
         workers: Worker processes (>= 1); 1 runs in this process.
         policy: The demonstrating policy; default :func:`expert_policy_spec` of ``env_id``.
         max_steps: Episode step limit; None keeps the env's registered limit (300 for Push-T).
-        max_attempts: Give up after this many attempts; default ``10 * n_episodes + 100``.
+        max_attempts: Give up after this many attempts; default :func:`default_max_attempts`.
         env_kwargs: Extra ``gym.make`` keyword arguments.
         overwrite: Discard an existing dataset or staging folder made with other settings
             instead of raising.
@@ -225,12 +251,13 @@ def collect_demos(
             ``overwrite`` is False.
         RuntimeError: ``max_attempts`` attempts yielded fewer than ``n_episodes`` successes.
     """
-    checks = (("n_episodes", n_episodes, 1), ("seed", seed, 0), ("workers", workers, 1))
+    checks = (("n_episodes", n_episodes, 1), ("workers", workers, 1))
     for arg, value, low in checks:
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{arg} must be an int >= {low}, got {value!r}")
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"max_steps must be None or an int >= 1, got {max_steps!r}")
+    check_collection_seed(seed, n_episodes, max_attempts)
     config = _CollectionConfig(
         env_id=env_id,
         seed=seed,
@@ -241,7 +268,7 @@ def collect_demos(
     root = Path(root) if root is not None else default_dataset_root()
     name = name if name is not None else dataset_name(env_id, "expert")
     dest, staging = root / name, root / f"{name}{STAGING_SUFFIX}"
-    max_attempts = max_attempts if max_attempts is not None else 10 * n_episodes + 100
+    max_attempts = max_attempts if max_attempts is not None else default_max_attempts(n_episodes)
 
     attempts = {} if overwrite else _attempts_from_dataset(dest, config)
     attempts.update(_open_staging(staging, config, overwrite))

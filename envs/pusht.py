@@ -14,6 +14,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import EzPickle
 
 from kan_policy.envs.pusht_keypoints import farthest_point_keypoints
+from kan_policy.envs.seeding import check_seed_range
 
 _arbiter_count = pymunk._chipmunk_cffi.lib.cpArbiterGetCount
 
@@ -183,7 +184,8 @@ class PushTEnv(gym.Env, EzPickle):
     `reset(seed=100000 + i)` gives DP's test initial states. `reset()` without a seed draws the
     legacy seed as ``self.np_random.integers(0, 25536)`` (DP draws it from `np.random.randint(0,
     25536)`) and then proceeds as above. `options={"reset_to_state": [ax, ay, bx, by, angle]}`
-    sets that exact state instead (same ordering rule and physics step).
+    sets that exact state instead (same ordering rule and physics step). Seeds outside
+    ``[0, 2**32)`` (`kan_policy.envs.seeding.SEED_LIMIT`, RandomState's range) raise `ValueError`.
 
     ## Episode End
     ### Termination
@@ -355,12 +357,15 @@ class PushTEnv(gym.Env, EzPickle):
         """Starts an episode (see the class docstring, Starting State).
 
         Args:
-            seed: DP legacy seed for `np.random.RandomState`; also seeds `self.np_random`.
+            seed: DP legacy seed for `np.random.RandomState`, in ``[0, 2**32)`` (else ValueError);
+                also seeds `self.np_random`.
             options: Optional ``{"reset_to_state": (5,) [ax, ay, bx, by, angle]}`` (px, rad).
 
         Returns:
             ``(observation, info)``.
         """
+        if seed is not None:
+            check_seed_range(seed, name="reset seed")
         super().reset(seed=seed)
         options = {} if options is None else options
         unknown = set(options) - {"reset_to_state"}

@@ -24,6 +24,8 @@ from torchrl.envs import (
 )
 from torchrl.envs.libs.gym import GymWrapper
 
+from kan_policy.envs.seeding import check_seed_range
+
 OBS_HISTORY_KEY = "obs_history"
 
 #: Info entries recorded per step, with their TorchRL specs (float64 as the env computes them).
@@ -121,8 +123,8 @@ def make_env(
             isinstance(value, bool) or not isinstance(value, int) or value < 1
         ):
             raise ValueError(f"{name} must be None or an int >= 1, got {value!r}")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-        raise ValueError(f"seed must be None or an int >= 0, got {seed!r}")
+    if seed is not None:
+        check_seed_range(seed, num_envs or 1, name=f"seed={seed!r} with num_envs={num_envs}")
     if parallel and num_envs is None:
         raise ValueError("parallel=True needs num_envs (an int >= 1)")
 

@@ -33,15 +33,18 @@ def main() -> None:
     root = args.out if args.out is not None else default_dataset_root()
     name = args.name if args.name is not None else dataset_name(args.env, "expert")
     start = time.perf_counter()
-    path = collect_demos(
-        args.env,
-        args.episodes,
-        seed=args.seed,
-        root=root,
-        name=name,
-        workers=args.workers,
-        overwrite=args.overwrite,
-    )
+    try:
+        path = collect_demos(
+            args.env,
+            args.episodes,
+            seed=args.seed,
+            root=root,
+            name=name,
+            workers=args.workers,
+            overwrite=args.overwrite,
+        )
+    except ValueError as error:  # bad arguments or settings, found before any episode runs
+        parser.error(str(error))
     minutes = (time.perf_counter() - start) / 60
     print(f"wrote {path} in {minutes:.1f} min")
     print(f"load it with load_dataset('kp:{name}', root={str(root)!r})")

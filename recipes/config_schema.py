@@ -10,7 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
+
+from kan_policy.envs.demo_collection import check_collection_seed
+from kan_policy.envs.seeding import check_seed_range
 
 
 @dataclass
@@ -165,5 +169,33 @@ def validate(cfg: Any) -> None:
         raise ValueError(
             f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
         )
-    if cfg.eval.start_seed < 0:
-        raise ValueError(f"eval.start_seed must be >= 0, got {cfg.eval.start_seed}")
+    eval_episodes = max(cfg.eval.episodes, cfg.eval.during_training_episodes)
+    check_seed_range(cfg.eval.start_seed, eval_episodes, name="eval.start_seed")
+    try:
+        check_collection_seed(cfg.data.collect_seed, cfg.data.episodes)
+    except ValueError as error:
+        raise ValueError(f"data.collect_seed: {error}") from None
+    check_device(cfg.device, "device")
+
+
+def check_device(device: str, name: str) -> None:
+    """Raises ValueError unless ``device`` names a torch device this machine has.
+
+    Args:
+        device: E.g. ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"``.
+        name: The option or config key, for the message.
+    """
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"{name}={device!r} is not a torch device ({error})") from None
+    if parsed.type == "cpu":
+        return
+    backend = getattr(torch, parsed.type, None)
+    available = backend is not None and backend.is_available()
+    count = backend.device_count() if available and hasattr(backend, "device_count") else 0
+    if not available or (parsed.index is not None and parsed.index >= max(count, 1)):
+        raise ValueError(
+            f"{name}={device!r}, but this machine has no such device "
+            f"({parsed.type} devices available: {count}); use {name}=cpu"
+        )

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from config_schema import check_device
 from offline_setup import PUSHT_CONTROL_DT, VARIANT_LABELS, env_dims, make_eval_env_factory
 
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
@@ -32,6 +33,7 @@ from kan_policy.agents.evaluation.records import (
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.envs.file_digest import file_sha256
+from kan_policy.envs.seeding import check_seed_range
 
 #: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
 SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")
@@ -62,6 +64,15 @@ def _bounded_int(text: str, low: int) -> int:
     return value
 
 
+def device_arg(text: str) -> str:
+    """``argparse`` type: a torch device this machine has."""
+    try:
+        check_device(text, "--device")
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return text
+
+
 def add_rollout_arguments(parser: argparse.ArgumentParser) -> None:
     """The rollout options shared by ``evaluate.py`` and ``compare.py``."""
     parser.add_argument(
@@ -86,7 +97,9 @@ def add_rollout_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
     """``--device``, ``--threads`` and ``--no-progress``."""
-    parser.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    parser.add_argument(
+        "--device", type=device_arg, default="cpu", help="torch device (default: cpu)"
+    )
     parser.add_argument(
         "--threads",
         type=non_negative_int,
@@ -123,6 +136,7 @@ class EvaluationSettings:
         minimum |= {"video_episodes": 0}
         for name, low in minimum.items():
             _check_int(name, getattr(self, name), low)
+        check_seed_range(self.start_seed, self.episodes, name="start_seed")
         for name in ("sampling_seed", "num_inference_steps"):
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 0 if name == "sampling_seed" else 1)
