@@ -240,7 +240,7 @@ _VARIANTS: Mapping[str, tuple[type[DenoiserConfig], Mapping[str, str]]] = Mappin
 )
 
 _DP_C_PAPER = {"down_dims": (256, 512, 1024)}
-_DP_C_CPU = {"down_dims": (64, 128, 256)}
+_DP_C_CPU = {"down_dims": (32, 64, 128)}
 # Diffusion Policy's Push-T transformer; the KAN Policy authors' KP-T config uses p_drop_attn 0.3.
 _DP_T_PAPER = {"n_layer": 8, "n_head": 4, "n_emb": 256, "p_drop_attn": 0.01}
 _DP_T_CPU = {"n_layer": 4, "n_head": 4, "n_emb": 128, "p_drop_attn": 0.01}
@@ -249,7 +249,7 @@ _PRESET_TABLE = {
     "dp_c": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
     "kp_c": {
         "paper": {"down_dims": (256, 320, 512), "embed_dims": (512, 768, 1024)},
-        "cpu": {"down_dims": (64, 128, 256), "embed_dims": (256, 64, 128)},
+        "cpu": {"down_dims": (32, 64, 128), "embed_dims": (128, 32, 64)},
     },
     "dp_c_groupkan": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
     "dp_t": {"paper": _DP_T_PAPER, "cpu": _DP_T_CPU},

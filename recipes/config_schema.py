@@ -29,11 +29,14 @@ class PolicyConfig:
 
     horizon: int = 16
     n_obs_steps: int = 2
-    n_action_steps: int = 8
+    # 4, not Diffusion Policy's 8: re-planning twice as often scored higher at the cpu budget
+    # (README, "Learning efficiency"); pass policy.n_action_steps=8 for DP's value.
+    n_action_steps: int = 4
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
     sampler: str = "ddim"
-    prediction_type: str = "epsilon"  # "epsilon" (DP), "sample" (x0) or "v_prediction"
+    # "sample" (x0) learns faster than DP's "epsilon" at the cpu budget; also "v_prediction".
+    prediction_type: str = "sample"
 
 
 @dataclass
@@ -41,7 +44,7 @@ class DataConfig:
     """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
 
     root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
-    episodes: int = 200  # demonstrations to generate when missing (DP has 206 human ones)
+    episodes: int = 600  # demonstrations to generate when missing (DP has 206 human ones)
     generate: bool = True  # generate missing demonstrations instead of failing
     collect_seed: int = 0
     workers: int = 2
@@ -63,11 +66,11 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 8000
-    batch_size: int = 64
+    steps: int = 4000
+    batch_size: int = 256  # Diffusion Policy's
     log_interval: int = 100
     checkpoint_interval: int = 500
-    eval_interval: int = 4000  # 0: evaluate only at the end
+    eval_interval: int = 2000  # 0: evaluate only at the end
     progress_bar: bool = True
     mask_padding: bool = False  # DP trains on edge-padded steps too
     ema_power: float = 0.75

@@ -43,11 +43,11 @@ def _group_kan(i, hidden, o, groups, numerator=6, denominator=4):
 
 
 @functools.cache
-def _model(name, preset):
+def _model(name, preset, overrides=None):  # overrides: tuple of (field, value) pairs
     # KANLinear fits its initial spline weights with lstsq, which the meta device cannot run.
     device = "cpu" if name in ("kp_c", "dp_t_kanlinear") else "meta"
     with torch.device(device):
-        return make_denoiser(name, preset=preset, **PUSHT)
+        return make_denoiser(name, preset=preset, overrides=dict(overrides or ()), **PUSHT)
 
 
 def test_denoiser_names_and_presets():
@@ -70,7 +70,9 @@ def test_cpu_presets_build_and_run(name):
 def test_paper_parameter_counts_match_originals():
     # Diffusion Policy's numbers (measured on the original code).
     assert count_parameters(_model("dp_c", "paper")) == 65_783_298
-    assert count_parameters(_model("dp_c", "cpu")) == 5_412_162
+    # Its "small" U-Net (the cpu preset is narrower still: 32-64-128).
+    small = (("down_dims", (64, 128, 256)),)
+    assert count_parameters(_model("dp_c", "cpu", overrides=small)) == 5_412_162
     assert count_parameters(_model("dp_t", "paper")) == 8_965_122
 
 
@@ -159,10 +161,10 @@ def test_overrides_apply_and_sequences_become_tuples():
         ("dp_c", {"down_dims": ()}, {}, "down_dims"),
         ("dp_c", {"down_dims": (64, -8)}, {}, "down_dims"),
         ("dp_c", {"diffusion_step_embed_dim": 7}, {}, "diffusion_step_embed_dim"),
-        ("kp_c", {"embed_dims": (128, 256, 384)}, {}, "embed_dims\\[0\\] must equal"),
-        ("kp_c", {"embed_dims": (256, 252, 384)}, {}, "embed_dims\\[1\\]"),
+        ("kp_c", {"embed_dims": (96, 256, 384)}, {}, "embed_dims\\[0\\] must equal"),
+        ("kp_c", {"embed_dims": (128, 124, 384)}, {}, "embed_dims\\[1\\]"),
         ("kp_c", {"embed_dims": None}, {}, "embed_dims"),
-        ("kp_c", {"embed_dims": (256, 256)}, {}, "embed_dims"),
+        ("kp_c", {"embed_dims": (128, 128)}, {}, "embed_dims"),
         ("dp_c_groupkan", {"head_num_groups": 2}, {"action_dim": 3}, "action_dim"),
         ("dp_c", {}, {"obs_dim": 0}, "obs_dim"),
         ("dp_t", {"n_head": 3}, {}, "n_head"),

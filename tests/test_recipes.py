@@ -195,14 +195,14 @@ def test_batch_not_divisible_by_processes_fails_before_anything_runs(data_root, 
 
 
 def test_dataset_of_other_collection_settings_fails_before_anything_runs(tmp_path):
-    # As left by an earlier collection of 3 episodes with seed 0; the config asks for 200.
+    # As left by an earlier collection of 3 episodes with seed 0; the config asks for 7.
     _write_synthetic_pusht_dataset(tmp_path / "data", metadata_fields={"seed": 0})
-    command = _recipe_command("kp_c", tmp_path / "run", tmp_path / "data")
+    command = [*_recipe_command("kp_c", tmp_path / "run", tmp_path / "data"), "data.episodes=7"]
     result = _run(command, cwd=tmp_path, timeout=120)
     assert result.returncode != 0
     assert "holds 3 expert episodes collected with seed 0" in result.stderr, result.stderr[-2000:]
     assert "data.episodes=3 data.collect_seed=0" in result.stderr
-    assert "--episodes 200 --seed 0" in result.stderr and "--overwrite" in result.stderr
+    assert "--episodes 7 --seed 0" in result.stderr and "--overwrite" in result.stderr
     assert not (tmp_path / "run").exists()
 
 

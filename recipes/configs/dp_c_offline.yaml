@@ -9,9 +9,9 @@ model:
 
 optim:
   # ConditionalUnet1D (Diffusion Policy): AdamW betas (0.95, 0.999), weight decay 1e-6, lr 1e-4
-  # over 200k+ steps. At the cpu budget (8k steps) lr 4e-4 learns faster (KP-C after 5k steps:
-  # score 0.35 vs 0.28 on the 50 test seeds); pass optim.lr=1.0e-4 for Diffusion Policy's value.
-  lr: 4.0e-4
+  # over 200k+ steps of batch 256. At the cpu budget (4k steps of batch 256, x0 prediction) lr 1e-3
+  # learns faster; pass optim.lr=1.0e-4 for Diffusion Policy's value.
+  lr: 1.0e-3
   betas: [0.95, 0.999]
   weight_decay: 1.0e-6
   warmup_steps: 500
