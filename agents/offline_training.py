@@ -33,6 +33,7 @@ from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.policy_checkpoint import save_policy_snapshot
 
 EvaluateFn = Callable[[DiffusionPolicy], Mapping[str, float]]
+_training_clock = time.perf_counter  # s; the clock of the snapshots' ``train_seconds``
 
 
 class OfflineTicker:
@@ -216,12 +217,15 @@ class ProgressLogHook(_StatelessHook):
         trainer.register_op("post_optim_complete_log", self)
 
 
-class EvaluationHook(_StatelessHook):
+class EvaluationHook(TrainerHookBase):
     """``post_steps``: every ``interval`` steps (and at the end) snapshot and evaluate the EMA.
 
     Snapshots go to ``snapshot_dir/step_{step:07d}.ckpt`` (plus ``last.ckpt``) so the paper's
     protocol can select checkpoints later; the evaluation results are stored in their metadata
-    and logged under ``eval/``.
+    and logged under ``eval/``. Each snapshot's info also holds ``train_seconds``: the wall time
+    spent training up to its step, s, with the evaluations and snapshot writing left out. That
+    clock is part of the hook's checkpointed state, so it continues across resumed sessions (the
+    time of steps lost to a crash and redone is not counted twice).
 
     Args:
         trainer: The trainer (read for the step count and the logger).
@@ -252,13 +256,24 @@ class EvaluationHook(_StatelessHook):
         self.evaluate = evaluate
         self.info = dict(info or {})
         self.last_results: dict[str, float] = {}
+        self.train_seconds = 0.0
+        self._clock_mark: float | None = None
+
+    def start_clock(self) -> None:
+        """``setup``: training (re)starts now."""
+        self._clock_mark = _training_clock()
 
     def __call__(self) -> None:
         """Snapshot and evaluate if the current step is due."""
+        if self._clock_mark is not None:
+            self.train_seconds += _training_clock() - self._clock_mark
         step = self.trainer.collected_frames
         due = step == self.total_steps or (self.interval > 0 and step % self.interval == 0)
-        if not due:
-            return
+        if due:
+            self._snapshot(step)
+        self._clock_mark = _training_clock()
+
+    def _snapshot(self, step: int) -> None:
         policy = self.ema.module
         results: dict[str, float] = {}
         if self.evaluate is not None:
@@ -272,14 +287,24 @@ class EvaluationHook(_StatelessHook):
                 if self.trainer.progress_bar:
                     self.trainer._pbar_str[f"eval/{key}"] = value
         self.last_results = results
-        info = {**self.info, "step": step, "eval": results}
+        info = {**self.info, "step": step, "eval": results, "train_seconds": self.train_seconds}
         self.snapshot_dir.mkdir(parents=True, exist_ok=True)
         save_policy_snapshot(policy, self.snapshot_dir / f"step_{step:07d}.ckpt", info=info)
         save_policy_snapshot(policy, self.snapshot_dir / "last.ckpt", info=info)
 
     @override
+    def state_dict(self) -> dict[str, Any]:
+        return {"train_seconds": torch.tensor(self.train_seconds, dtype=torch.float64)}
+
+    @override
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.train_seconds = float(state_dict["train_seconds"])
+
+    @override
     def register(self, trainer: Trainer, name: str = "evaluation") -> None:
+        trainer.register_op("setup", self.start_clock)
         trainer.register_op("post_steps", self)
+        trainer.register_module(name, self)
 
 
 def make_optimizer(

@@ -151,7 +151,14 @@ def run(cfg: DictConfig) -> dict | None:
         checkpoint_metadata={"kan_policy_run": identity, "train_seed": cfg.seed},
     )
     if resume_from is not None:
-        trainer.load_from_file(resume_from)
+        components = Checkpoint.manifest(resume_from).get("components", {})
+        if is_main and "evaluation" not in components:
+            # Written before snapshots carried a training clock: restore what it holds (missing
+            # components only warn, for such old checkpoints alone); the clock starts at 0.
+            print(f"{resume_from} has no training clock: train_seconds counts from now")
+            trainer.load_from_file(resume_from, strict="warn")
+        else:
+            trainer.load_from_file(resume_from)
         if world_size > 1:
             # The checkpoint holds rank 0's streams; give every rank its own again.
             step = trainer.collected_frames

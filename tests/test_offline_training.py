@@ -14,6 +14,7 @@ from tiny_training import (
 from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
 from torchrl.record.loggers import CSVLogger
 
+from kan_policy.agents import offline_training
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.modules.denoiser_factory import DENOISERS
 
@@ -142,6 +143,46 @@ def test_snapshots_hold_the_ema_policy(tmp_path, variant):
         model.set_sampling_seed(7)
         chunks.append(model(obs)[1])
     torch.testing.assert_close(chunks[0], chunks[1], rtol=0, atol=0)
+
+
+def test_snapshots_hold_the_training_clock_without_evaluations_across_a_resume(
+    tmp_path, monkeypatch
+):
+    # A fake clock: each optimisation step takes 1 s, each evaluation 100 s, and the second
+    # session's clock starts elsewhere (as a new process's would).
+    clock = [0.0]
+    monkeypatch.setattr(offline_training, "_training_clock", lambda: clock[0])
+
+    def evaluate(policy):
+        clock[0] += 100.0
+        return {"mean_score": 0.5}
+
+    def make_run():
+        run = make_tiny_run(
+            "dp_c", ROWS, steps=6, run_dir=tmp_path, eval_interval=2, evaluate=evaluate
+        )
+        run.trainer.register_op("post_optim", lambda: clock.__setitem__(0, clock[0] + 1.0))
+        return run
+
+    first = make_run()
+
+    def stop_after_step_3():
+        if first.trainer.collected_frames == 3:
+            first.trainer.request_stop("test interruption")
+
+    first.trainer.register_op("post_steps", stop_after_step_3)
+    first.trainer.train()
+    assert first.trainer.collected_frames == 3
+    clock[0] = 5000.0
+    second = make_run()
+    second.trainer.load_from_file(tmp_path / "checkpoints")
+    second.trainer.train()
+
+    def train_seconds(step):
+        path = tmp_path / "snapshots" / f"step_{step:07d}.ckpt"
+        return load_policy_snapshot(path)[1]["info"]["train_seconds"]
+
+    assert [train_seconds(step) for step in (2, 4, 6)] == [2.0, 4.0, 6.0]
 
 
 def test_logger_receives_loss_and_throughput(tmp_path):

@@ -20,7 +20,7 @@ from torchrl.trainers import Trainer
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
+from kan_policy.agents.offline_training import EvaluateFn, make_offline_trainer, make_optimizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.window_sampler import make_window_buffer
 
@@ -106,6 +106,7 @@ def make_tiny_run(
     run_dir: Path | None = None,
     checkpoint_interval: int = 1000,
     eval_interval: int = 0,
+    evaluate: EvaluateFn | None = None,
     logger: Logger | None = None,
     log_interval: int = 1,
 ) -> TinyRun:
@@ -125,6 +126,7 @@ def make_tiny_run(
             snapshots to ``run_dir/snapshots``.
         checkpoint_interval: Steps between resume checkpoints.
         eval_interval: Steps between snapshots (``0``: only at the end).
+        evaluate: Evaluation callback run at every snapshot (``None``: none).
         logger: TorchRL logger of the trainer (``None``: no logging).
         log_interval: Steps between logged scalars.
 
@@ -166,6 +168,7 @@ def make_tiny_run(
         checkpoint_interval=checkpoint_interval,
         snapshot_dir=None if run_dir is None else run_dir / "snapshots",
         eval_interval=eval_interval,
+        evaluate=evaluate,
         logger=logger,
         log_interval=log_interval,
         progress_bar=False,
