@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fcntl
 import json
 import math
 import os
@@ -212,13 +213,15 @@ def intermediate_snapshots(run_dir: Path, final_step: int) -> list[Path]:
 class WallClock:
     """Seconds spent per phase, accumulated over every session of one ``--out`` folder.
 
-    A rerun that resumes adds its own time, so the reported total is the cost of the whole
-    comparison, not of the last session.
+    A rerun that resumes adds its own time, and processes that share ``--out`` (variants run in
+    parallel) each add theirs: the file is updated under a lock by adding this session's time to
+    what is stored, never by overwriting it. The total is therefore the summed time of all
+    sessions and processes (with two processes side by side, about twice the elapsed time).
 
     Attributes:
         training: Training plus the recipe's evaluation of the final snapshot, s.
         evaluation: Evaluation of the earlier snapshots, s.
-        sessions: Number of sessions accumulated.
+        sessions: Number of sessions (processes) accumulated.
     """
 
     training: float = 0.0
@@ -240,10 +243,25 @@ class WallClock:
         except (json.JSONDecodeError, TypeError) as error:
             raise ValueError(f"{path}: not a wall-time file ({error})") from error
 
-    def save(self, path: Path) -> None:
-        """Write the clock as JSON."""
+    def add_to(self, path: Path) -> WallClock:
+        """Add this session's time to the clock stored at ``path``; returns the new total.
+
+        Raises:
+            ValueError: If ``path`` is not a wall-time file (it is left as it is).
+        """
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(dataclasses.asdict(self)))
+        with path.with_name(path.name + ".lock").open("w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            stored = WallClock.load(path)
+            merged = WallClock(
+                training=stored.training + self.training,
+                evaluation=stored.evaluation + self.evaluation,
+                sessions=stored.sessions + self.sessions,
+            )
+            tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(dataclasses.asdict(merged)))
+            tmp.replace(path)
+        return merged
 
 
 class TrainingInterruptedError(Exception):
@@ -423,9 +441,9 @@ def describe_settings(
         f"{plan.evaluation.start_seed}..{plan.evaluation.seeds[-1]}, cap "
         f"{plan.evaluation.max_steps} steps (dt 0.1 s), {cfg.policy.num_inference_steps} "
         f"{cfg.policy.sampler.upper()} steps, sampling seed 0.",
-        f"- Wall time: {clock.total / 60:.1f} min (training and final evaluation "
-        f"{clock.training / 60:.1f} min, earlier snapshots {clock.evaluation / 60:.1f} min; "
-        f"{clock.sessions} session(s)) on {plan.device} "
+        f"- Wall time: {clock.total / 60:.1f} min summed over sessions and parallel processes "
+        f"(training and final evaluation {clock.training / 60:.1f} min, earlier snapshots "
+        f"{clock.evaluation / 60:.1f} min; {clock.sessions} session(s)) on {plan.device} "
         f"({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads: "
         f"{torch.get_num_threads()}).",
         f"- Overrides: {', '.join(plan.overrides) or 'none'}.",
@@ -578,12 +596,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     clock_path = plan.out / WALL_TIME_FILE
     try:
-        clock = WallClock.load(clock_path)
+        WallClock.load(clock_path)  # a corrupt file stops the run before any work
     except ValueError as error:
         parser.error(str(error))
-    clock.sessions += 1
+    session = WallClock(sessions=1)
     try:
-        records = train_and_evaluate(plan, configs, clock=clock, progress=not args.no_progress)
+        records = train_and_evaluate(plan, configs, clock=session, progress=not args.no_progress)
     except (KeyboardInterrupt, TrainingInterruptedError):
         print(
             f"\ninterrupted: finished work is kept under {plan.out}; rerun the same command to "
@@ -592,7 +610,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 130
     finally:
-        clock.save(clock_path)
+        clock = session.add_to(clock_path)
     first = next(iter(configs.values()))
     settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
     methods = [VARIANT_LABELS[v] for v in plan.variants]

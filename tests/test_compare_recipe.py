@@ -162,6 +162,22 @@ def test_run_config_shares_data_seeds_budget_and_test_episodes(compare, tmp_path
     assert cfg.eval.during_training_episodes == 0
 
 
+def test_processes_sharing_an_output_folder_add_up_their_wall_time(compare, tmp_path):
+    # Two processes (e.g. --variants dp_c kp_c and --variants dp_t kp_t) start, both before the
+    # other has written anything; each adds its own time when it ends.
+    path = tmp_path / compare.WALL_TIME_FILE
+    first = compare.WallClock(training=100.0, evaluation=10.0, sessions=1)
+    second = compare.WallClock(training=50.0, evaluation=5.0, sessions=1)
+    first.add_to(path)
+    total = second.add_to(path)
+    assert (total.training, total.evaluation, total.sessions) == (150.0, 15.0, 2)
+    assert compare.WallClock.load(path) == total
+    path.write_text("not json")
+    with pytest.raises(ValueError, match="not a wall-time file"):
+        first.add_to(path)
+    assert path.read_text() == "not json"
+
+
 def test_intermediate_snapshots_leave_out_the_final_step(compare, tmp_path):
     snapshots = tmp_path / "snapshots"
     snapshots.mkdir()
