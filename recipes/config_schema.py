@@ -10,7 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
+
+from kan_policy.envs.demo_collection import check_collection_seed
+from kan_policy.envs.seeding import check_seed_range
 
 
 @dataclass
@@ -29,11 +33,14 @@ class PolicyConfig:
 
     horizon: int = 16
     n_obs_steps: int = 2
-    n_action_steps: int = 8
+    # 4, not Diffusion Policy's 8: re-planning twice as often scored higher at the cpu budget
+    # (README, "Learning efficiency"); pass policy.n_action_steps=8 for DP's value.
+    n_action_steps: int = 4
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
     sampler: str = "ddim"
-    prediction_type: str = "epsilon"  # "epsilon" (DP), "sample" (x0) or "v_prediction"
+    # "sample" (x0) learns faster than DP's "epsilon" at the cpu budget; also "v_prediction".
+    prediction_type: str = "sample"
 
 
 @dataclass
@@ -41,7 +48,7 @@ class DataConfig:
     """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
 
     root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
-    episodes: int = 200  # demonstrations to generate when missing (DP has 206 human ones)
+    episodes: int = 600  # demonstrations to generate when missing (DP has 206 human ones)
     generate: bool = True  # generate missing demonstrations instead of failing
     collect_seed: int = 0
     workers: int = 2
@@ -63,11 +70,11 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 8000
-    batch_size: int = 64
+    steps: int = 4000
+    batch_size: int = 256  # Diffusion Policy's
     log_interval: int = 100
     checkpoint_interval: int = 500
-    eval_interval: int = 4000  # 0: evaluate only at the end
+    eval_interval: int = 2000  # 0: evaluate only at the end
     progress_bar: bool = True
     mask_padding: bool = False  # DP trains on edge-padded steps too
     ema_power: float = 0.75
@@ -171,9 +178,12 @@ def validate(cfg: Any) -> None:
         raise ValueError(
             f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
         )
-    for key in ("start_seed", "validation_start_seed"):
-        if cfg.eval[key] < 0:
-            raise ValueError(f"eval.{key} must be >= 0, got {cfg.eval[key]}")
+    check_seed_range(cfg.eval.start_seed, cfg.eval.episodes, name="eval.start_seed")
+    check_seed_range(
+        cfg.eval.validation_start_seed,
+        cfg.eval.during_training_episodes,
+        name="eval.validation_start_seed",
+    )
     test = range(cfg.eval.start_seed, cfg.eval.start_seed + cfg.eval.episodes)
     validation_start = cfg.eval.validation_start_seed
     validation = range(validation_start, validation_start + cfg.eval.during_training_episodes)
@@ -182,4 +192,32 @@ def validate(cfg: Any) -> None:
             f"eval.validation_start_seed={validation_start} makes the validation seeds "
             f"{validation.start}..{validation.stop - 1} overlap the test seeds "
             f"{test.start}..{test.stop - 1}: selection must not see the test seeds"
+        )
+    try:
+        check_collection_seed(cfg.data.collect_seed, cfg.data.episodes)
+    except ValueError as error:
+        raise ValueError(f"data.collect_seed: {error}") from None
+    check_device(cfg.device, "device")
+
+
+def check_device(device: str, name: str) -> None:
+    """Raises ValueError unless ``device`` names a torch device this machine has.
+
+    Args:
+        device: E.g. ``"cpu"``, ``"cuda"``, ``"cuda:1"``, ``"mps"``.
+        name: The option or config key, for the message.
+    """
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(f"{name}={device!r} is not a torch device ({error})") from None
+    if parsed.type == "cpu":
+        return
+    backend = getattr(torch, parsed.type, None)
+    available = backend is not None and backend.is_available()
+    count = backend.device_count() if available and hasattr(backend, "device_count") else 0
+    if not available or (parsed.index is not None and parsed.index >= max(count, 1)):
+        raise ValueError(
+            f"{name}={device!r}, but this machine has no such device "
+            f"({parsed.type} devices available: {count}); use {name}=cpu"
         )
