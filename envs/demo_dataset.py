@@ -23,8 +23,11 @@ next.agent_pos          float64   (2,)             agent position after the step
 ======================  ========  ===============  =================================================
 
 ``metadata.json`` holds ``format_version``, ``env_id``, ``source``, ``obs_dim``, ``action_dim``,
-``n_episodes``, ``n_steps``, ``episode_lengths`` and source-specific fields (expert name/version,
-seeds attempted/used, episodes attempted/succeeded). Writes are atomic: the dataset is built in a
+``n_episodes``, ``n_steps``, ``episode_lengths``, ``checksums`` (SHA-256 of each column's file)
+and source-specific fields (expert name/version, seeds attempted/used, episodes
+attempted/succeeded). Loading checks every column's dtype, shape, byte size and checksum against
+this table and the metadata, and that float columns are finite; datasets written before
+``checksums`` existed get every check but that one. Writes are atomic: the dataset is built in a
 hidden sibling directory and moved into place with ``os.replace``.
 """
 
@@ -45,6 +48,7 @@ from torchrl.data.datasets.common import BaseDatasetExperienceReplay
 from torchrl.data.replay_buffers import ImmutableDatasetWriter, TensorStorage
 
 from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
+from kan_policy.envs.file_digest import file_sha256
 
 DATASET_FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
@@ -157,6 +161,7 @@ def write_dataset(
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         td.memmap_(tmp)
+        full_metadata["checksums"] = {c: file_sha256(_column_file(tmp, c)) for c in COLUMNS}
         (tmp / METADATA_FILE).write_text(json.dumps(full_metadata, indent=1))
         replace_directory(tmp, path)
     finally:
@@ -194,8 +199,9 @@ def read_dataset(path: str | os.PathLike) -> tuple[TensorDict, dict[str, Any]]:
     Raises:
         FileNotFoundError: The directory, ``metadata.json``, a ``meta.json`` or a ``.memmap``
             file is missing (the message names it).
-        CorruptDatasetError: Unreadable JSON, a wrong format version, a truncated file, or
-            lengths/indices that disagree with the metadata (the message names the key).
+        CorruptDatasetError: Unreadable JSON, a wrong format version, a column whose dtype,
+            shape, size or checksum disagrees with the format and metadata, non-finite values,
+            or lengths/indices that disagree with the metadata (the message names file and key).
     """
     path = Path(path)
     if not path.is_dir():
@@ -210,9 +216,15 @@ def read_dataset(path: str | os.PathLike) -> tuple[TensorDict, dict[str, Any]]:
         if key not in metadata:
             raise CorruptDatasetError(f"{path / METADATA_FILE}: missing field {key!r}")
     for column in COLUMNS:
-        _check_memmap_file(path, column)
+        _check_memmap_file(path, column, metadata)
     rows = TensorDict.load_memmap(path)
     _check_rows(rows, metadata, path)
+    for column, (dtype, _) in COLUMNS.items():
+        values = rows[tuple(column.split("."))]
+        if dtype.kind == "f" and not torch.isfinite(values).all():
+            raise CorruptDatasetError(
+                f"{_column_file(path, column)} (key {column!r}) holds NaN or inf values"
+            )
     return rows, metadata
 
 
@@ -359,23 +371,44 @@ def _read_json(file: Path) -> dict[str, Any]:
         raise CorruptDatasetError(f"{file} is not valid JSON: {err}") from err
 
 
-def _check_memmap_file(path: Path, column: str) -> None:
+def _column_file(path: Path, column: str) -> Path:
     *parents, leaf = column.split(".")
-    folder = path.joinpath(*parents)
-    meta_file = folder / "meta.json"
-    entry = _read_json(meta_file).get(leaf)
+    return path.joinpath(*parents) / f"{leaf}.memmap"
+
+
+def _check_memmap_file(path: Path, column: str, metadata: Mapping[str, Any]) -> None:
+    data_file = _column_file(path, column)
+    meta_file = data_file.parent / "meta.json"
+    entry = _read_json(meta_file).get(data_file.stem)
     if not isinstance(entry, dict) or "shape" not in entry or "dtype" not in entry:
         raise CorruptDatasetError(f"{meta_file} has no tensor entry for key {column!r}")
-    data_file = folder / f"{leaf}.memmap"
+    dtype, row_shape = COLUMNS[column]
+    if entry["dtype"] != f"torch.{dtype.name}":
+        raise CorruptDatasetError(
+            f"{meta_file}: key {column!r} has dtype {entry['dtype']!r}, the format's is "
+            f"'torch.{dtype.name}'"
+        )
+    row_shape = (metadata["obs_dim"],) if row_shape == "obs" else row_shape
+    shape = [metadata["n_steps"], *row_shape]
+    if entry["shape"] != shape:
+        raise CorruptDatasetError(
+            f"{meta_file}: key {column!r} has shape {entry['shape']}, expected {shape} "
+            f"(n_steps, per-row shape) from {METADATA_FILE}"
+        )
     if not data_file.is_file():
         raise FileNotFoundError(f"dataset file missing for key {column!r}: {data_file}")
-    itemsize = torch.empty((), dtype=getattr(torch, entry["dtype"].removeprefix("torch."))).itemsize
-    expected = int(np.prod(entry["shape"], dtype=np.int64)) * itemsize
+    expected = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     actual = data_file.stat().st_size
     if actual != expected:
         raise CorruptDatasetError(
             f"{data_file} (key {column!r}) has {actual} bytes, expected {expected} for shape "
             f"{entry['shape']} {entry['dtype']}: the file is truncated or corrupt"
+        )
+    checksum = metadata.get("checksums", {}).get(column)
+    if checksum is not None and file_sha256(data_file) != checksum:
+        raise CorruptDatasetError(
+            f"{data_file} (key {column!r}) does not match its SHA-256 in {METADATA_FILE}: the "
+            "file was altered or is corrupt"
         )
 
 

@@ -207,3 +207,64 @@ def test_snapshot_with_nan_weights_is_refused_at_load(tmp_path):
 def test_intact_snapshot_still_loads(trained_run_dir):
     policy, metadata = load_policy_snapshot(trained_run_dir / "snapshots" / "last.ckpt")
     assert metadata["info"]["step"] == 4 and not policy.training
+
+
+# --- demonstration datasets ----------------------------------------------------------------------
+@pytest.fixture
+def dataset(tmp_path):
+    from test_recipes import _write_synthetic_pusht_dataset
+
+    _write_synthetic_pusht_dataset(tmp_path / "data", n_episodes=2, length=10)
+    (path,) = (tmp_path / "data").iterdir()
+    return path
+
+
+def _edit_meta(dataset: Path, column: str, field: str, value) -> Path:
+    meta_file = dataset.joinpath(*column.split(".")[:-1]) / "meta.json"
+    meta = json.loads(meta_file.read_text())
+    meta[column.split(".")[-1]][field] = value(meta[column.split(".")[-1]][field])
+    meta_file.write_text(json.dumps(meta))
+    return meta_file
+
+
+DATASET_DAMAGE = {
+    "truncate": lambda d: _truncate(d / "observation.memmap"),
+    "flip_byte": lambda d: _flip_byte(d / "action.memmap"),
+    "nan_values": lambda d: _nan_values(d / "next" / "observation.memmap"),
+    "drop_key": lambda d: _drop_key(d / "state.memmap"),
+    "relabel_dtype": lambda d: _edit_meta(d, "action", "dtype", lambda _: "torch.int32"),
+    "bogus_dtype": lambda d: _edit_meta(d, "action", "dtype", lambda _: "torch.float99"),
+    "swap_shape": lambda d: _edit_meta(d, "observation", "shape", lambda s: s[::-1]),
+    "drop_meta_entry": lambda d: _edit_meta(d, "step", "shape", lambda _: None),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(DATASET_DAMAGE))
+def test_damaged_dataset_is_refused_naming_file_and_key(dataset, damage):
+    from kan_policy.envs.demo_dataset import read_dataset
+
+    damaged = DATASET_DAMAGE[damage](dataset)
+    before = _tree_digest(dataset)
+    with pytest.raises((ValueError, FileNotFoundError), match=str(damaged.parent)) as error:
+        read_dataset(dataset)
+    assert damaged.name.split(".")[0] in str(error.value) or "meta.json" in str(error.value)
+    assert _tree_digest(dataset) == before
+
+
+def test_dataset_written_with_nan_values_is_refused_on_load(tmp_path):
+    from test_recipes import OBS_DIM
+
+    from kan_policy.envs.demo_dataset import COLUMNS, CorruptDatasetError, read_dataset
+    from kan_policy.envs.demo_dataset import write_dataset as write
+
+    n = 4
+    columns = {
+        key: np.zeros((n, *((OBS_DIM,) if shape == "obs" else shape)), dtype=dtype)
+        for key, (dtype, shape) in COLUMNS.items()
+    }
+    columns["step"] = np.arange(n)
+    columns["next.done"][-1] = True
+    columns["next.coverage"][2] = np.nan
+    path = write(columns, {"env_id": "KP/PushTKeypoints-v0", "source": "expert"}, tmp_path / "d")
+    with pytest.raises(CorruptDatasetError, match=r"coverage\.memmap.*'next\.coverage'.*NaN"):
+        read_dataset(path)

@@ -199,11 +199,15 @@ def test_zero_damping_block_keeps_no_velocity_after_push(env):
     np.testing.assert_array_equal(env._block_pose(), moved)
 
 
-def test_out_of_box_target_is_not_clipped(env):
-    env.reset(options={"reset_to_state": [480.0, 256.0, 150.0, 150.0, 0.0]})
+def test_out_of_box_target_is_clipped_to_the_action_space():
+    clipped, raw = PushTEnv(), PushTEnv()
+    for e in (clipped, raw):
+        e.reset(options={"reset_to_state": [480.0, 256.0, 150.0, 150.0, 0.0]})
     for _ in range(20):
-        obs, *_ = env.step(np.array([700.0, 256.0]))
-    assert obs[0] > 512  # the kinematic agent follows the raw target through the wall
+        expected, *_ = clipped.step(np.array([512.0, 256.0]))
+        obs, *_ = raw.step(np.array([700.0, 256.0]))
+    np.testing.assert_array_equal(obs, expected)
+    assert obs[0] <= 512  # the agent stays on the table (DP's would follow 700 through the wall)
 
 
 # --- reset ---------------------------------------------------------------------------------------

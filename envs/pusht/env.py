@@ -70,6 +70,11 @@ KEYPOINT_OBS_RANGE = (
     min(0.0, float(np.floor(BLOCK_DRAW_RANGE[0] - _KEYPOINT_REACH))),
     max(float(WORKSPACE_SIZE), float(np.ceil(BLOCK_DRAW_RANGE[1] + _KEYPOINT_REACH))),
 )
+# With the block origin in this range (both axes), every keypoint and the origin are in the space.
+_ORIGIN_SAFE_RANGE = (
+    KEYPOINT_OBS_RANGE[0] + _KEYPOINT_REACH,
+    KEYPOINT_OBS_RANGE[1] - _KEYPOINT_REACH,
+)
 
 
 def tee_to_world(local_points: np.ndarray, position: np.ndarray, angle: float) -> np.ndarray:
@@ -123,9 +128,11 @@ class PushTEnv(gym.Env, EzPickle):
 
     ## Action Space
     `Box(0.0, 512.0, (2,), float32)`: the PD controller's target position for the agent.
-    Targets outside the box are passed to the controller unclipped, as DP and gym-pusht do, so the
-    dynamics match theirs (a kinematic agent is not stopped by the walls). NaN/inf or a shape other
-    than (2,) raises `ValueError`.
+    Targets outside the box are clipped to it (Gymnasium's `ClipAction` convention), so any finite
+    target, however large, keeps the agent on the table; targets inside the box are used exactly, so
+    DP's dynamics are unchanged for every action in the space. (DP and gym-pusht pass out-of-box
+    targets unclipped, and their kinematic agent then drives through the walls.) NaN/inf or a shape
+    other than (2,) raises `ValueError`.
 
     | Num | Action            | Min | Max | Type (Unit) |
     |-----|-------------------|-----|-----|-------------|
@@ -159,8 +166,15 @@ class PushTEnv(gym.Env, EzPickle):
     pushes the T back in): DP's `Box(0, 512)` misses 0.6 % of legacy reset draws (2.4 % with
     `legacy=False`).
     The block origin is the middle of the bar's top edge (block-local (0, 0)); the T's stem points
-    along local +y. Values leave the box only with out-of-box targets or with
-    `options["reset_to_state"]` outside the draw ranges.
+    along local +y. Observations stay in the space after every `reset` and every
+    `step`: the agent, a PD-driven point with a non-negative step response, cannot leave the box of
+    its (clipped) targets, and the T is held where its observation is defined (origin in
+    [0, 512] px, keypoints in [-21, 521] px). That hold is needed because DP's kinematic agent can
+    squeeze the T through the 4 px walls (about 100-240 steps of alternating corner targets and
+    pushes do it); at the end of a step that left the T outside, the T is translated back by the
+    smallest shift that puts it inside. The hold never acts while the T stays inside, so dynamics
+    and DP parity are unchanged there. Only `options["reset_to_state"]` outside the draw ranges,
+    or `set_state` with a moving agent, can start outside.
 
     ## Rewards
     ``coverage = area(block ∩ goal) / area(goal)`` (shapely, once per step) and
@@ -224,6 +238,11 @@ class PushTEnv(gym.Env, EzPickle):
     ## Version History
     * v0: initial version (pymunk 7.0-7.3.x, DP physics and legacy reset draw); keypoint bounds
       widened from [0, 512] to [-21, 521] px so that every reset observation lies in the space.
+      Later fixes, same id: out-of-box targets are clipped to the action space (a huge target
+      gave a NaN state) and the T is held inside the observation space (it could be pushed
+      through a wall). Both only change steps that broke this spec (NaN, observations outside
+      the space); every reset and every in-space trajectory that stays in the space is
+      bit-identical, so results and datasets made with v0 remain comparable and the id stays v0.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
@@ -317,9 +336,9 @@ class PushTEnv(gym.Env, EzPickle):
             self._block.angle = block_angle
             self._block.position = block_pos
 
-    def _simulate(self, target: tuple[float, float]) -> None:
+    def _simulate(self, target: np.ndarray) -> None:
         agent, space = self._agent, self._space
-        tx, ty = target
+        tx, ty = np.clip(target, 0.0, float(WORKSPACE_SIZE)).tolist()
         for _ in range(N_SUBSTEPS):
             px, py = agent.position
             vx, vy = agent.velocity
@@ -327,6 +346,22 @@ class PushTEnv(gym.Env, EzPickle):
             ay = K_P * (ty - py) + K_V * (0.0 - vy)
             agent.velocity = (vx + ax * SIM_DT, vy + ay * SIM_DT)
             space.step(SIM_DT)
+        self._hold_block_in_observation_space()
+
+    def _hold_block_in_observation_space(self) -> None:
+        """Translates the T back inside the observation space if a step pushed it out."""
+        x, y = self._block.position
+        low, high = _ORIGIN_SAFE_RANGE
+        if low <= x <= high and low <= y <= high:  # no keypoint can be outside: the usual case
+            return
+        origin = np.array([x, y])
+        keypoints = tee_to_world(TEE_KEYPOINTS, origin, self._block.angle)
+        k_low, k_high = KEYPOINT_OBS_RANGE
+        below = np.maximum(0.0 - origin, k_low - keypoints.min(axis=0))
+        above = np.maximum(origin - float(WORKSPACE_SIZE), keypoints.max(axis=0) - k_high)
+        shift = np.maximum(below, 0.0) - np.maximum(above, 0.0)
+        if shift.any():
+            self._block.position = tuple((origin + shift).tolist())
 
     # --- observation / info -----------------------------------------------------------------
     def _block_pose(self) -> np.ndarray:
@@ -400,7 +435,7 @@ class PushTEnv(gym.Env, EzPickle):
         """Runs 10 physics substeps towards the target position.
 
         Args:
-            action: ``(2,)`` target agent position in px (any float dtype; not clipped).
+            action: ``(2,)`` target agent position in px (any float dtype; clipped to the box).
 
         Returns:
             ``(observation, reward, terminated, truncated=False, info)``.
@@ -412,7 +447,7 @@ class PushTEnv(gym.Env, EzPickle):
         target = _as_finite_vector(action, 2, "action")
         self._latest_action = target
         self._n_contact_points = 0
-        self._simulate((float(target[0]), float(target[1])))
+        self._simulate(target)
         block_pose = self._block_pose()
         coverage = block_goal_coverage(block_pose)
         terminated = coverage > SUCCESS_THRESHOLD
@@ -463,17 +498,17 @@ class PushTEnv(gym.Env, EzPickle):
         bookkeeping (about 3x faster); the terminated flag is left as it is.
 
         Args:
-            target: ``(2,)`` target agent position in px (finite; not clipped).
+            target: ``(2,)`` target agent position in px (finite; clipped to the box).
 
         Returns:
             ``(3,)`` float64 block pose after the step (origin x, y px, unwrapped angle rad).
         """
         if self._space is None:
             raise ResetNeeded("PushTEnv.simulate called before reset(); call reset() first")
-        tx, ty = float(target[0]), float(target[1])
-        if not (math.isfinite(tx) and math.isfinite(ty)):
+        target = np.asarray(target, dtype=np.float64)
+        if not np.isfinite(target).all():
             raise ValueError(f"target must be finite (no NaN/inf), got {target}")
-        self._simulate((tx, ty))
+        self._simulate(target)
         return self._block_pose()
 
     def get_state(self) -> np.ndarray:
