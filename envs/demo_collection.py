@@ -25,6 +25,7 @@ import shlex
 import shutil
 import signal
 import sys
+import threading
 import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -496,12 +497,33 @@ def _ignore_sigint() -> None:
 
 
 class _InlineExecutor(cf.Executor):
-    """Runs submitted calls at once in this process (``workers=1``)."""
+    """Runs submitted calls at once in this process (``workers=1``), Ctrl-C between calls.
+
+    A ``KeyboardInterrupt`` raised inside pymunk's collision callback is printed and swallowed
+    by cffi ("Exception ignored from cffi callback"), so the collection would run on. While a
+    call runs (in the main thread), the first SIGINT is only recorded and raised after it; a
+    second one interrupts at once.
+    """
 
     def submit(self, fn, /, *args, **kwargs):
         future: cf.Future = cf.Future()
+        requested = []
+        in_main_thread = threading.current_thread() is threading.main_thread()
+        previous = signal.getsignal(signal.SIGINT) if in_main_thread else None
+
+        def defer(signum: int, frame: Any) -> None:
+            requested.append(signum)
+            signal.signal(signal.SIGINT, previous)
+
+        if in_main_thread:
+            signal.signal(signal.SIGINT, defer)
         try:
             future.set_result(fn(*args, **kwargs))
         except Exception as err:
             future.set_exception(err)
+        finally:
+            if in_main_thread:
+                signal.signal(signal.SIGINT, previous)
+        if requested:
+            raise KeyboardInterrupt
         return future

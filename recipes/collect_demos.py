@@ -11,11 +11,13 @@ finished episode in ``<out>/<name>.staging``; rerunning the same command resumes
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import kan_policy.envs  # noqa: F401  (registers the KP/* env ids)
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
-from kan_policy.envs.demo_collection import collect_demos
+from kan_policy.envs.demo_collection import STAGING_SUFFIX, collect_demos
 
 
 def main() -> None:
@@ -45,6 +47,15 @@ def main() -> None:
         )
     except ValueError as error:  # bad arguments or settings, found before any episode runs
         parser.error(str(error))
+    except KeyboardInterrupt:
+        staging = Path(root) / f"{name}{STAGING_SUFFIX}"
+        kept = len(list(staging.glob("attempt_*.npz"))) if staging.is_dir() else 0
+        print(
+            f"\nstopped: {kept} finished episode attempts kept in {staging}; rerun the same "
+            "command to resume",
+            file=sys.stderr,
+        )
+        sys.exit(130)
     minutes = (time.perf_counter() - start) / 60
     print(f"wrote {path} in {minutes:.1f} min")
     print(f"load it with load_dataset('kp:{name}', root={str(root)!r})")
