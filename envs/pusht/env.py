@@ -70,6 +70,7 @@ KEYPOINT_OBS_RANGE = (
     min(0.0, float(np.floor(BLOCK_DRAW_RANGE[0] - _KEYPOINT_REACH))),
     max(float(WORKSPACE_SIZE), float(np.ceil(BLOCK_DRAW_RANGE[1] + _KEYPOINT_REACH))),
 )
+_HOLD_MARGIN = 1e-6  # px
 # With the block origin in this range (both axes), every keypoint and the origin are in the space.
 _ORIGIN_SAFE_RANGE = (
     KEYPOINT_OBS_RANGE[0] + _KEYPOINT_REACH,
@@ -359,8 +360,9 @@ class PushTEnv(gym.Env, EzPickle):
         k_low, k_high = KEYPOINT_OBS_RANGE
         below = np.maximum(0.0 - origin, k_low - keypoints.min(axis=0))
         above = np.maximum(origin - float(WORKSPACE_SIZE), keypoints.max(axis=0) - k_high)
-        shift = np.maximum(below, 0.0) - np.maximum(above, 0.0)
-        if shift.any():
+        if (below > 0).any() or (above > 0).any():
+            # A little further in than the bound, so that recomputed keypoints round inside it.
+            shift = np.maximum(below + _HOLD_MARGIN, 0.0) - np.maximum(above + _HOLD_MARGIN, 0.0)
             self._block.position = tuple((origin + shift).tolist())
 
     # --- observation / info -----------------------------------------------------------------
@@ -424,6 +426,7 @@ class PushTEnv(gym.Env, EzPickle):
         self._build_space()
         self._place(state)
         self._space.step(SIM_DT)
+        self._hold_block_in_observation_space()
         self._n_contact_points = 0
         self._terminated = False
         self._latest_action = None
