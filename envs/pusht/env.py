@@ -174,8 +174,9 @@ class PushTEnv(gym.Env, EzPickle):
     squeeze the T through the 4 px walls (about 100-240 steps of alternating corner targets and
     pushes do it); at the end of a step that left the T outside, the T is translated back by the
     smallest shift that puts it inside. The hold never acts while the T stays inside, so dynamics
-    and DP parity are unchanged there. Only `options["reset_to_state"]` outside the draw ranges,
-    or `set_state` with a moving agent, can start outside.
+    and DP parity are unchanged there (it also runs after reset's physics step). Only
+    `options["reset_to_state"]` with the agent outside the box, or `set_state`, can start
+    outside.
 
     ## Rewards
     ``coverage = area(block ∩ goal) / area(goal)`` (shapely, once per step) and
