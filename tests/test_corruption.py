@@ -214,7 +214,7 @@ def test_intact_snapshot_still_loads(trained_run_dir):
 def dataset(tmp_path):
     from test_recipes import _write_synthetic_pusht_dataset
 
-    _write_synthetic_pusht_dataset(tmp_path / "data", n_episodes=2, length=10)
+    _write_synthetic_pusht_dataset(tmp_path / "data", n_episodes=2, length=12)
     (path,) = (tmp_path / "data").iterdir()
     return path
 
