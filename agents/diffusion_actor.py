@@ -6,8 +6,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.modules import MultiStepActorWrapper
 
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
-
-OBS_HISTORY_KEY = "obs_history"
+from kan_policy.envs.torchrl_env import OBS_HISTORY_KEY
 
 
 def make_diffusion_actor(

@@ -1,7 +1,8 @@
-"""kan_policy.envs: Gymnasium environments of the KAN Policy suite and their TorchRL factory.
+"""kan_policy.envs: the suite's Gymnasium environments, their task registry and TorchRL factory.
 
-Importing this package registers the ``KP/*`` ids with Gymnasium. Registration is lazy (entry
-points are strings), so no simulator is imported here; ``gym.make("kan_policy.envs:KP/PushT-v0")``
+Importing this package registers the built-in tasks (one sub-package per env family, e.g.
+``envs/pusht/``) in the task registry and their ids with Gymnasium. Registration is lazy (entry
+points are strings), so no simulator is imported here; ``gym.make("kan_policy.envs:<id>")``
 works in a fresh interpreter. `make_env` (TorchRL) is imported on first access.
 """
 
@@ -9,33 +10,27 @@ from __future__ import annotations
 
 from typing import Any
 
-from gymnasium.envs.registration import register, registry
-
+from kan_policy.envs import pusht  # noqa: F401  (registers its tasks)
 from kan_policy.envs.dataset_catalog import register_kp_datasets
-
-PUSHT_MAX_EPISODE_STEPS = 300
-
-_REGISTRATIONS: dict[str, dict[str, Any]] = {
-    "KP/PushT-v0": {
-        "entry_point": "kan_policy.envs.pusht.env:PushTEnv",
-        "max_episode_steps": PUSHT_MAX_EPISODE_STEPS,
-        "kwargs": {"obs_type": "state"},
-    },
-    "KP/PushTKeypoints-v0": {
-        "entry_point": "kan_policy.envs.pusht.env:PushTEnv",
-        "max_episode_steps": PUSHT_MAX_EPISODE_STEPS,
-        "kwargs": {"obs_type": "keypoints"},
-    },
-}
-
-for _env_id, _spec in _REGISTRATIONS.items():
-    if _env_id not in registry:
-        register(id=_env_id, **_spec)
+from kan_policy.envs.task_registry import (
+    TaskSpec,
+    default_task_id,
+    get_task,
+    register_task,
+    registered_tasks,
+)
 
 # `load_dataset("kp:<name>")`; deferred until torchrl's dataset registry is imported.
 register_kp_datasets()
 
-__all__ = ["PUSHT_MAX_EPISODE_STEPS", "make_env"]
+__all__ = [
+    "TaskSpec",
+    "default_task_id",
+    "get_task",
+    "make_env",
+    "register_task",
+    "registered_tasks",
+]
 
 
 def __getattr__(name: str) -> Any:

@@ -1,6 +1,6 @@
 """Where demonstration datasets live, what they are called, and how TorchRL finds them.
 
-This module is deliberately light (standard library only): ``kan_policy.envs`` imports it at package
+This module is deliberately light (no torch): ``kan_policy.envs`` imports it at package
 import time to register the ``"kp"`` prefix with :func:`torchrl.data.datasets.load_dataset`, and
 importing torchrl there would cost ~5 s. Registration therefore waits until torchrl's dataset
 registry module is imported by someone else (see :func:`register_kp_datasets`).
@@ -16,13 +16,12 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from kan_policy.envs.task_registry import get_task, registered_tasks
+
 DATA_ROOT_ENV_VAR = "KAN_POLICY_DATA_ROOT"
 DATASET_PREFIX = "kp"
-DATASET_SOURCES = ("expert", "human")
-
-# env id -> dataset base name; a dataset is "<base>_<source>", e.g. "pusht_expert".
-_ENV_BASE_NAMES = {"KP/PushT-v0": "pusht", "KP/PushTKeypoints-v0": "pusht_keypoints"}
-_FACTORY_SPEC = "kan_policy.envs.demo_dataset:KPDemoExperienceReplay"
+EXPERT_SOURCE = "expert"  # scripted-expert demonstrations (``collect_demos``)
+_FACTORY_SPEC = "kan_policy.envs.demo_replay_buffer:KPDemoExperienceReplay"
 _TORCHRL_REGISTRY_MODULE = "torchrl.data.datasets.utils"
 
 
@@ -38,32 +37,36 @@ def default_dataset_root() -> Path:
     return Path("~/.cache/kan_policy/datasets").expanduser()
 
 
-def dataset_name(env_id: str, source: str = "expert") -> str:
-    """Dataset name for an environment id and a data source.
+def dataset_sources(env_id: str) -> tuple[str, ...]:
+    """The data sources of a task: ``"expert"`` and the names of its importers."""
+    return (EXPERT_SOURCE, *get_task(env_id).demos.importers)
+
+
+def dataset_name(env_id: str, source: str = EXPERT_SOURCE) -> str:
+    """Dataset name for a registered task and a data source.
 
     Args:
-        env_id: A registered project env id, e.g. ``"KP/PushT-v0"``.
-        source: ``"expert"`` (scripted demos from ``collect_demos``) or ``"human"`` (imported
-            Diffusion Policy demos).
+        env_id: A registered task id.
+        source: ``"expert"`` (scripted demos from ``collect_demos``) or one of the task's
+            importers (e.g. ``"human"``).
 
     Returns:
-        The name, e.g. ``"pusht_expert"``; ``load_dataset("kp:<name>")`` loads it.
+        ``"<task dataset_name>_<source>"``; ``load_dataset("kp:<name>")`` loads it.
 
     Raises:
         ValueError: Unknown ``env_id`` or ``source``.
     """
-    if env_id not in _ENV_BASE_NAMES:
-        raise ValueError(f"env_id must be one of {sorted(_ENV_BASE_NAMES)}, got {env_id!r}")
-    if source not in DATASET_SOURCES:
-        raise ValueError(f"source must be one of {DATASET_SOURCES}, got {source!r}")
-    return f"{_ENV_BASE_NAMES[env_id]}_{source}"
+    sources = dataset_sources(env_id)
+    if source not in sources:
+        raise ValueError(f"source of {env_id} must be one of {sources}, got {source!r}")
+    return f"{get_task(env_id).dataset_name}_{source}"
 
 
 def parse_dataset_name(name: str) -> tuple[str, str]:
     """Inverse of :func:`dataset_name`.
 
     Args:
-        name: A dataset name such as ``"pusht_keypoints_expert"``.
+        name: A dataset name such as ``"<task dataset_name>_expert"``.
 
     Returns:
         ``(env_id, source)``.
@@ -71,12 +74,10 @@ def parse_dataset_name(name: str) -> tuple[str, str]:
     Raises:
         ValueError: ``name`` is not a name :func:`dataset_name` produces.
     """
-    for env_id in _ENV_BASE_NAMES:
-        for source in DATASET_SOURCES:
-            if dataset_name(env_id, source) == name:
-                return env_id, source
-    known = [dataset_name(e, s) for e in _ENV_BASE_NAMES for s in DATASET_SOURCES]
-    raise ValueError(f"dataset name must be one of {known}, got {name!r}")
+    known = {dataset_name(e, s): (e, s) for e in registered_tasks() for s in dataset_sources(e)}
+    if name in known:
+        return known[name]
+    raise ValueError(f"dataset name must be one of {sorted(known)}, got {name!r}")
 
 
 def register_kp_datasets() -> None:
@@ -84,8 +85,8 @@ def register_kp_datasets() -> None:
 
     If torchrl's dataset registry is already imported, this registers at once; otherwise it
     installs a one-shot import hook that registers right after that module first executes. The
-    factory is the lazy string ``"kan_policy.envs.demo_dataset:KPDemoExperienceReplay"``. Safe to
-    call repeatedly.
+    factory is the lazy string ``"kan_policy.envs.demo_replay_buffer:KPDemoExperienceReplay"``.
+    Safe to call repeatedly.
     """
     registry = sys.modules.get(_TORCHRL_REGISTRY_MODULE)
     if registry is not None:

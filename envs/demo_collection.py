@@ -35,7 +35,8 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_name, default_dataset_root
+from kan_policy.envs.task_registry import TaskSpec, flatten_observation, get_task, resolve
 
 EPISODE_SEED_STRIDE = 1_000_000
 STAGING_SUFFIX = ".staging"
@@ -58,7 +59,7 @@ class PolicySpec:
 
     Attributes:
         factory: Picklable callable ``factory(seed) -> DemoPolicy`` (a class works).
-        name: Name stored in ``metadata.json`` (e.g. ``"PushTExpert"``).
+        name: Name stored in ``metadata.json`` (e.g. the expert's class name).
         version: Version string stored in ``metadata.json``; part of the resume identity.
     """
 
@@ -70,6 +71,7 @@ class PolicySpec:
 @dataclass(frozen=True)
 class _CollectionConfig:
     env_id: str
+    task: TaskSpec
     seed: int
     policy: PolicySpec
     max_steps: int | None
@@ -100,89 +102,80 @@ def attempt_seed(seed: int, attempt: int) -> int:
 
 
 def expert_policy_spec(env_id: str) -> PolicySpec:
-    """The project's scripted expert for ``env_id``.
+    """The scripted expert the task of ``env_id`` declares.
 
     Args:
-        env_id: ``"KP/PushT-v0"`` or ``"KP/PushTKeypoints-v0"``.
+        env_id: A registered task id.
 
     Returns:
-        A :class:`PolicySpec` for :class:`~kan_policy.envs.pusht.expert.PushTExpert`.
+        A :class:`PolicySpec` of the expert (named after it, with its ``VERSION``).
 
     Raises:
-        ValueError: No expert exists for ``env_id``.
+        ValueError: An unregistered ``env_id``, or a task without a scripted expert.
     """
-    if env_id not in ("KP/PushT-v0", "KP/PushTKeypoints-v0"):
-        raise ValueError(f"env_id must be 'KP/PushT-v0' or 'KP/PushTKeypoints-v0', got {env_id!r}")
-    from kan_policy.envs.pusht.expert import PushTExpert
-
-    return PolicySpec(PushTExpert, "PushTExpert", PushTExpert.VERSION)
+    task = get_task(env_id)
+    if task.demos.expert is None:
+        raise ValueError(f"task {task.env_id!r} has no scripted expert; pass policy=")
+    expert = resolve(task.demos.expert)
+    return PolicySpec(expert, getattr(expert, "__name__", type(expert).__name__), expert.VERSION)
 
 
 def collect_demos_command(
     env_id: str, episodes: int, seed: int, root: str | os.PathLike | None = None
 ) -> str:
-    """The shell command that collects a dataset with ``recipes/collect_demos.py``."""
-    command = f"python recipes/collect_demos.py --env {env_id} --episodes {episodes} --seed {seed}"
+    """The shell command that collects a dataset (``kan-policy collect``)."""
+    command = f"kan-policy collect --env {env_id} --episodes {episodes} --seed {seed}"
     if root is not None:
         command += f" --out {shlex.quote(str(root))}"
     return command
 
 
 def run_episode(
-    env: gym.Env, policy: DemoPolicy, reset_seed: int
+    env: gym.Env, policy: DemoPolicy, reset_seed: int, task: TaskSpec | None = None
 ) -> tuple[bool, dict[str, np.ndarray]]:
     """Roll out one episode and record it in the dataset's per-episode columns.
 
-    The env's ``info`` must carry ``agent_pos`` (2,), ``block_pose`` (3,), ``coverage`` and
-    ``is_success`` after reset and after every step (as ``KP/PushT-v0`` does).
+    The env's ``info`` must carry the task's ``state_keys`` after reset and its
+    ``demo_info_keys`` after every step.
 
     Args:
         env: A Gymnasium env with a time limit (the episode must end).
-        policy: The acting policy.
+        policy: The acting policy (it sees the env's own observation, e.g. a dict).
         reset_seed: Seed for ``env.reset``.
+        task: The task; default: the registered task of ``env.spec.id``.
 
     Returns:
-        ``(success, columns)``: success is termination with ``info["is_success"]``; columns maps
-        every key of :data:`~kan_policy.envs.demo_dataset.EPISODE_COLUMNS` to a ``(T, ...)`` array.
+        ``(success, columns)``: success is termination with the task's outcome a success;
+        columns maps every episode column of the task's
+        :class:`~kan_policy.envs.demo_dataset.DatasetLayout` to a ``(T, ...)`` array.
     """
+    task = task if task is not None else get_task(env.spec.id)
     obs, info = env.reset(seed=reset_seed)
     policy.reset(env)
-    rows: dict[str, list] = {
-        k: []
-        for k in (
-            "observation",
-            "action",
-            "state",
-            "next.observation",
-            "next.reward",
-            "next.terminated",
-            "next.truncated",
-            "next.coverage",
-            "next.is_success",
-            "next.agent_pos",
-        )
-    }
+    rows: dict[str, list] = {}
+    infos: dict[str, list] = {f.key: [] for f in task.info_fields}
     terminated = truncated = False
     while not (terminated or truncated):
         action = np.asarray(policy.act(obs, env), dtype=np.float32)
-        state = np.concatenate([info["agent_pos"], info["block_pose"]]).astype(np.float64)
+        state = [np.ravel(info[k]) for k in task.state_keys]
         next_obs, reward, terminated, truncated, info = env.step(action)
-        for key, value in (
-            ("observation", obs),
-            ("action", action),
-            ("state", state),
-            ("next.observation", next_obs),
-            ("next.reward", [reward]),
-            ("next.terminated", [terminated]),
-            ("next.truncated", [truncated]),
-            ("next.coverage", info["coverage"]),
-            ("next.is_success", info["is_success"]),
-            ("next.agent_pos", info["agent_pos"]),
-        ):
-            rows[key].append(np.asarray(value))
+        step = {
+            "observation": flatten_observation(task, obs),
+            "action": action,
+            "state": np.concatenate(state or [np.empty(0)]).astype(np.float64),
+            "next.observation": flatten_observation(task, next_obs),
+            "next.reward": [reward],
+            "next.terminated": [terminated],
+            "next.truncated": [truncated],
+            **{f"next.{k}": info[k] for k in task.demo_info_keys},
+        }
+        for key, value in step.items():
+            rows.setdefault(key, []).append(np.asarray(value))
+        for key, values in infos.items():
+            values.append(np.asarray(info[key]))
         obs = next_obs
-    success = bool(terminated and info["is_success"])
-    return success, {k: np.stack(v) for k, v in rows.items()}
+    outcome = task.episode_outcome({k: np.stack(v) for k, v in infos.items()})
+    return bool(terminated and outcome.success), {k: np.stack(v) for k, v in rows.items()}
 
 
 def collect_demos(
@@ -203,14 +196,14 @@ def collect_demos(
     """Collect ``n_episodes`` successful episodes into ``ROOT/<name>`` (resumable; see module doc).
 
     Args:
-        env_id: Gymnasium id, e.g. ``"KP/PushT-v0"``.
+        env_id: A registered task id (``"module:id"`` imports ``module`` first).
         n_episodes: Successful episodes wanted (>= 1).
         seed: Collection seed (>= 0); attempt ``k`` uses reset seed ``seed * 1_000_000 + k``.
         root: Dataset root; default :func:`~kan_policy.envs.dataset_catalog.default_dataset_root`.
-        name: Dataset name; default ``dataset_name(env_id, "expert")``.
+        name: Dataset name; default ``dataset_name(env_id, EXPERT_SOURCE)``.
         workers: Worker processes (>= 1); 1 runs in this process.
         policy: The demonstrating policy; default :func:`expert_policy_spec` of ``env_id``.
-        max_steps: Episode step limit; None keeps the env's registered limit (300 for Push-T).
+        max_steps: Episode step limit; None keeps the task's ``max_episode_steps``.
         max_attempts: Give up after this many attempts; default ``10 * n_episodes + 100``.
         env_kwargs: Extra ``gym.make`` keyword arguments.
         overwrite: Discard an existing dataset or staging folder made with other settings
@@ -233,13 +226,14 @@ def collect_demos(
         raise ValueError(f"max_steps must be None or an int >= 1, got {max_steps!r}")
     config = _CollectionConfig(
         env_id=env_id,
+        task=get_task(env_id),
         seed=seed,
         policy=policy if policy is not None else expert_policy_spec(env_id),
         max_steps=max_steps,
         env_kwargs=dict(env_kwargs or {}),
     )
     root = Path(root) if root is not None else default_dataset_root()
-    name = name if name is not None else dataset_name(env_id, "expert")
+    name = name if name is not None else dataset_name(env_id, EXPERT_SOURCE)
     dest, staging = root / name, root / f"{name}{STAGING_SUFFIX}"
     max_attempts = max_attempts if max_attempts is not None else 10 * n_episodes + 100
 
@@ -345,7 +339,9 @@ def _run_attempt(config: _CollectionConfig, index: int, staging: Path) -> bool:
         make_kwargs["max_episode_steps"] = config.max_steps
     env = gym.make(config.env_id, **make_kwargs)
     try:
-        success, columns = run_episode(env, config.policy.factory(reset_seed), reset_seed)
+        success, columns = run_episode(
+            env, config.policy.factory(reset_seed), reset_seed, config.task
+        )
     finally:
         env.close()
     arrays = columns if success else {}
@@ -411,9 +407,10 @@ def _attempts_from_dataset(dest: Path, config: _CollectionConfig) -> dict[int, _
     """Attempts recorded in an existing dataset collected with the same settings."""
     if not dest.is_dir():
         return {}
-    from kan_policy.envs.demo_dataset import EPISODE_COLUMNS, read_dataset
+    from kan_policy.envs.demo_dataset import DatasetLayout, read_dataset  # torch: not in workers
 
     rows, metadata = read_dataset(dest)
+    layout = DatasetLayout.from_metadata(metadata, dest)
     if metadata.get("collection") != config.identity():
         raise ValueError(
             f"dataset {dest} was made with settings {metadata.get('collection')}, not "
@@ -425,7 +422,7 @@ def _attempts_from_dataset(dest: Path, config: _CollectionConfig) -> dict[int, _
     flat = rows.flatten_keys(".")
     for episode, reset_seed in enumerate(metadata["episode_seeds"]):
         segment = slice(int(starts[episode]), int(starts[episode + 1]))
-        columns = {k: flat[k][segment].numpy().copy() for k in EPISODE_COLUMNS}
+        columns = {k: flat[k][segment].numpy().copy() for k in layout.episode_columns()}
         attempts[reset_seed - base] = _Attempt(reset_seed - base, True, columns)
     return attempts
 
@@ -433,7 +430,9 @@ def _attempts_from_dataset(dest: Path, config: _CollectionConfig) -> dict[int, _
 def _consolidate(
     config: _CollectionConfig, prefix: list[_Attempt], staging: Path, dest: Path
 ) -> None:
-    from kan_policy.envs.demo_dataset import EPISODE_COLUMNS, concat_episodes, write_dataset
+    from kan_policy.envs.demo_dataset import DatasetLayout, concat_episodes, write_dataset
+
+    layout = DatasetLayout.of_task(config.task)
 
     episodes = []
     for attempt in prefix:
@@ -443,11 +442,11 @@ def _consolidate(
             episodes.append(attempt.columns)
         else:
             with np.load(staging / _attempt_file_name(attempt.index)) as data:
-                episodes.append({k: data[k] for k in EPISODE_COLUMNS})
+                episodes.append({k: data[k] for k in layout.episode_columns()})
     seeds = [attempt_seed(config.seed, a.index) for a in prefix]
     metadata = {
         "env_id": config.env_id,
-        "source": "expert",
+        "source": EXPERT_SOURCE,
         "expert": config.policy.name,
         "expert_version": config.policy.version,
         "seed": config.seed,
@@ -458,7 +457,7 @@ def _consolidate(
         "seeds_attempted": seeds,
         "episode_seeds": [s for s, a in zip(seeds, prefix) if a.success],
     }
-    write_dataset(concat_episodes(episodes), metadata, dest)
+    write_dataset(concat_episodes(episodes, layout), metadata, dest)
     shutil.rmtree(staging, ignore_errors=True)
 
 

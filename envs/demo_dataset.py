@@ -1,15 +1,18 @@
-"""On-disk demonstration datasets: format, validation, and the TorchRL replay-buffer class.
+"""On-disk demonstration datasets: layout, writing, and validated reading.
 
 A dataset is a directory ``ROOT/<name>/`` holding a TensorDict memory map (``td.memmap_``: one
 ``meta.json`` per nested level and one ``<key>.memmap`` file per tensor) plus ``metadata.json``.
-Rows are environment steps of successful episodes, concatenated episode after episode:
+Rows are environment steps of successful episodes, concatenated episode after episode. The
+sizes and the recorded ``info`` entries are the task's (:class:`DatasetLayout`):
 
 ======================  ========  ===============  =================================================
 key                     dtype     shape per row    meaning
 ======================  ========  ===============  =================================================
-observation             float32   (obs_dim,)       observation the action was chosen from
-action                  float32   (2,)             action sent to ``env.step`` (target agent px)
-state                   float64   (5,)             privileged state [ax, ay, bx, by, angle]
+observation             float32   (obs_dim,)       observation the action was chosen from (a dict
+                                                   observation flattened in the task's order)
+action                  float32   (action_dim,)    action sent to ``env.step``
+state                   float64   (state_dim,)     privileged state: the task's ``state_keys``
+                                                   info entries before the step, concatenated
 episode                 int64     ()               episode index 0..n_episodes-1
 step                    int64     ()               step index within the episode, from 0
 next.observation        float32   (obs_dim,)       observation after the step
@@ -17,15 +20,17 @@ next.reward             float32   (1,)             reward of the step
 next.done               bool      (1,)             True exactly on the last row of each episode
 next.terminated         bool      (1,)             env reported termination (success)
 next.truncated          bool      (1,)             episode cut by a time limit
-next.coverage           float64   ()               goal coverage after the step, in [0, 1]
-next.is_success         bool      ()               coverage > success threshold after the step
-next.agent_pos          float64   (2,)             agent position after the step (px)
+next.<info key>         declared  declared         each of the task's ``demo_info_keys`` after
+                                                   the step
 ======================  ========  ===============  =================================================
 
 ``metadata.json`` holds ``format_version``, ``env_id``, ``source``, ``obs_dim``, ``action_dim``,
-``n_episodes``, ``n_steps``, ``episode_lengths`` and source-specific fields (expert name/version,
-seeds attempted/used, episodes attempted/succeeded). Writes are atomic: the dataset is built in a
-hidden sibling directory and moved into place with ``os.replace``.
+``state_dim``, ``info_columns`` (key, shape, dtype, unit of each ``next.<info key>``), the
+observation/action layouts, ``n_episodes``, ``n_steps``, ``episode_lengths`` and
+source-specific fields (expert name/version, seeds attempted/used, episodes attempted/succeeded).
+Datasets written before ``state_dim``/``info_columns`` existed take them from their task.
+Writes are atomic: the dataset is built in a hidden sibling directory and moved into place with
+``os.replace``.
 """
 
 from __future__ import annotations
@@ -33,77 +38,150 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data.datasets.common import BaseDatasetExperienceReplay
-from torchrl.data.replay_buffers import ImmutableDatasetWriter, TensorStorage
 
-from kan_policy.envs.dataset_catalog import DATASET_PREFIX, default_dataset_root, parse_dataset_name
+from kan_policy.envs.task_registry import InfoField, TaskSpec, get_task
 
 DATASET_FORMAT_VERSION = 1
 METADATA_FILE = "metadata.json"
-ACTION_DIM = 2
-STATE_DIM = 5
+# Columns that are derived when episodes are concatenated, not recorded per episode.
+_DERIVED_COLUMNS = ("episode", "step", "next.done")
 
-# column -> (dtype, per-row shape); "obs" stands for (obs_dim,).
-COLUMNS: dict[str, tuple[np.dtype, tuple[int, ...] | str]] = {
-    "observation": (np.dtype(np.float32), "obs"),
-    "action": (np.dtype(np.float32), (ACTION_DIM,)),
-    "state": (np.dtype(np.float64), (STATE_DIM,)),
-    "episode": (np.dtype(np.int64), ()),
-    "step": (np.dtype(np.int64), ()),
-    "next.observation": (np.dtype(np.float32), "obs"),
-    "next.reward": (np.dtype(np.float32), (1,)),
-    "next.done": (np.dtype(np.bool_), (1,)),
-    "next.terminated": (np.dtype(np.bool_), (1,)),
-    "next.truncated": (np.dtype(np.bool_), (1,)),
-    "next.coverage": (np.dtype(np.float64), ()),
-    "next.is_success": (np.dtype(np.bool_), ()),
-    "next.agent_pos": (np.dtype(np.float64), (2,)),
-}
-# Columns an episode record carries; episode/step/done are derived when episodes are concatenated.
-EPISODE_COLUMNS = tuple(k for k in COLUMNS if k not in ("episode", "step", "next.done"))
+
+@dataclass(frozen=True)
+class DatasetLayout:
+    """Sizes and recorded ``info`` entries of a dataset, hence its columns.
+
+    Attributes:
+        obs_dim: Observation size.
+        action_dim: Action size.
+        state_dim: Size of the privileged ``state`` column.
+        info_fields: The ``info`` entries recorded as ``next.<key>`` columns.
+    """
+
+    obs_dim: int
+    action_dim: int
+    state_dim: int
+    info_fields: tuple[InfoField, ...]
+
+    @classmethod
+    def of_task(cls, task: TaskSpec) -> DatasetLayout:
+        """The layout of a task's datasets."""
+        return cls(
+            task.obs_dim,
+            task.action_dim,
+            task.state_dim,
+            tuple(task.info_field(k) for k in task.demo_info_keys),
+        )
+
+    @classmethod
+    def from_metadata(cls, metadata: Mapping[str, Any], where: Path) -> DatasetLayout:
+        """The layout a dataset's metadata describes (its task's where the fields predate it).
+
+        Raises:
+            CorruptDatasetError: Fields missing and the task is not registered.
+        """
+        if "info_columns" in metadata and "state_dim" in metadata:
+            info = tuple(
+                InfoField(c["key"], tuple(c["shape"]), c["dtype"], c.get("unit", "1"))
+                for c in metadata["info_columns"]
+            )
+            state_dim = int(metadata["state_dim"])
+        else:
+            try:
+                task_layout = cls.of_task(get_task(metadata.get("env_id")))
+            except ValueError as err:
+                raise CorruptDatasetError(
+                    f"{where}: no 'info_columns'/'state_dim' and no registered task to take them "
+                    f"from ({err})"
+                ) from None
+            info, state_dim = task_layout.info_fields, task_layout.state_dim
+        return cls(int(metadata["obs_dim"]), int(metadata["action_dim"]), state_dim, info)
+
+    def metadata(self) -> dict[str, Any]:
+        """The format fields of ``metadata.json``."""
+        return {
+            "obs_dim": self.obs_dim,
+            "action_dim": self.action_dim,
+            "state_dim": self.state_dim,
+            "info_columns": [
+                {"key": f.key, "shape": list(f.shape), "dtype": f.dtype, "unit": f.unit}
+                for f in self.info_fields
+            ],
+        }
+
+    def columns(self) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+        """Column -> (dtype, per-row shape), in storage order."""
+        f32, f64, b = np.dtype(np.float32), np.dtype(np.float64), np.dtype(np.bool_)
+        i64 = np.dtype(np.int64)
+        columns = {
+            "observation": (f32, (self.obs_dim,)),
+            "action": (f32, (self.action_dim,)),
+            "state": (f64, (self.state_dim,)),
+            "episode": (i64, ()),
+            "step": (i64, ()),
+            "next.observation": (f32, (self.obs_dim,)),
+            "next.reward": (f32, (1,)),
+            "next.done": (b, (1,)),
+            "next.terminated": (b, (1,)),
+            "next.truncated": (b, (1,)),
+        }
+        for info in self.info_fields:
+            columns[f"next.{info.key}"] = (np.dtype(info.dtype), info.shape)
+        return columns
+
+    def episode_columns(self) -> tuple[str, ...]:
+        """The columns an episode record carries (all but the derived episode/step/done)."""
+        return tuple(k for k in self.columns() if k not in _DERIVED_COLUMNS)
 
 
 class CorruptDatasetError(ValueError):
     """A dataset directory exists but its files or metadata are inconsistent."""
 
 
-def concat_episodes(episodes: Sequence[Mapping[str, np.ndarray]]) -> dict[str, np.ndarray]:
+def concat_episodes(
+    episodes: Sequence[Mapping[str, np.ndarray]], layout: DatasetLayout | None = None
+) -> dict[str, np.ndarray]:
     """Concatenate per-episode columns into dataset rows and add ``episode``/``step``/``next.done``.
 
     Args:
-        episodes: One mapping per episode with every key of :data:`EPISODE_COLUMNS`; each array
-            has shape ``(T_i, *row_shape)`` with the same ``T_i >= 1`` within an episode.
+        episodes: One mapping per episode with every episode column of ``layout`` (without a
+            layout: the keys of the first episode, which every episode must have, including
+            ``action``); each array has shape ``(T_i, *row_shape)`` with the same ``T_i >= 1``
+            within an episode.
+        layout: The dataset layout, whose dtypes the columns get; None keeps the given dtypes.
 
     Returns:
-        Mapping column -> array of shape ``(sum T_i, *row_shape)`` with the dtypes of
-        :data:`COLUMNS`.
+        Mapping column -> array of shape ``(sum T_i, *row_shape)``.
 
     Raises:
         ValueError: No episodes, a missing key, an empty episode, or inconsistent lengths.
     """
     if len(episodes) == 0:
         raise ValueError("episodes must contain at least one episode, got an empty sequence")
+    keys = layout.episode_columns() if layout is not None else tuple(episodes[0])
+    if "action" not in keys:
+        raise ValueError(f"episodes must have an 'action' column, got {list(keys)}")
+    dtypes = {k: d for k, (d, _) in layout.columns().items()} if layout is not None else {}
     lengths = []
     for i, episode in enumerate(episodes):
-        missing = [k for k in EPISODE_COLUMNS if k not in episode]
+        missing = [k for k in keys if k not in episode]
         if missing:
             raise ValueError(f"episodes[{i}] lacks columns {missing}")
         n = len(episode["action"])
-        bad = {k: len(episode[k]) for k in EPISODE_COLUMNS if len(episode[k]) != n}
+        bad = {k: len(episode[k]) for k in keys if len(episode[k]) != n}
         if n == 0 or bad:
             raise ValueError(f"episodes[{i}] must have one length >= 1 for all columns: {bad or 0}")
         lengths.append(n)
     columns = {
-        k: np.concatenate([np.asarray(e[k], dtype=COLUMNS[k][0]) for e in episodes])
-        for k in EPISODE_COLUMNS
+        k: np.concatenate([np.asarray(e[k], dtype=dtypes.get(k)) for e in episodes]) for k in keys
     }
     lengths_arr = np.asarray(lengths, dtype=np.int64)
     columns["episode"] = np.repeat(np.arange(len(episodes), dtype=np.int64), lengths_arr)
@@ -115,35 +193,42 @@ def concat_episodes(episodes: Sequence[Mapping[str, np.ndarray]]) -> dict[str, n
 
 
 def write_dataset(
-    columns: Mapping[str, np.ndarray], metadata: Mapping[str, Any], path: str | os.PathLike
+    columns: Mapping[str, np.ndarray],
+    metadata: Mapping[str, Any],
+    path: str | os.PathLike,
+    layout: DatasetLayout | None = None,
 ) -> Path:
     """Write dataset rows and metadata to ``path`` atomically, replacing any dataset there.
 
     Args:
-        columns: Every key of :data:`COLUMNS` (as from :func:`concat_episodes`), each of shape
+        columns: Every column of the layout (as from :func:`concat_episodes`), each of shape
             ``(N, *row_shape)``.
         metadata: Source-specific fields (at least ``env_id`` and ``source``); the format fields
-            (``format_version``, ``obs_dim``, ``action_dim``, ``n_steps``, ``n_episodes``,
-            ``episode_lengths``) are derived here and override same-named entries.
+            (``format_version``, the layout's, the observation/action layouts, ``n_steps``,
+            ``n_episodes``, ``episode_lengths``) are derived here and override same-named entries.
         path: Dataset directory ``ROOT/<name>``.
+        layout: The layout; None: that of the registered task ``metadata["env_id"]``.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
 
     Raises:
-        ValueError: Missing keys or shapes/dtypes that do not match the format.
+        ValueError: Missing keys, an unregistered task without a layout, or shapes/dtypes that
+            do not match the layout.
     """
     path = Path(path)
     for key in ("env_id", "source"):
         if key not in metadata:
             raise ValueError(f"metadata must contain {key!r}")
-    arrays = _checked_columns(columns)
+    task = get_task(metadata["env_id"]) if layout is None else None
+    layout = DatasetLayout.of_task(task) if task is not None else layout
+    arrays = _checked_columns(columns, layout)
     lengths = np.bincount(arrays["episode"]).tolist()
     full_metadata = {
         **metadata,
+        **(task.layout_metadata() if task is not None else {}),
+        **layout.metadata(),
         "format_version": DATASET_FORMAT_VERSION,
-        "obs_dim": int(arrays["observation"].shape[1]),
-        "action_dim": ACTION_DIM,
         "n_steps": len(arrays["action"]),
         "n_episodes": len(lengths),
         "episode_lengths": lengths,
@@ -189,7 +274,7 @@ def read_dataset(path: str | os.PathLike) -> tuple[TensorDict, dict[str, Any]]:
 
     Returns:
         ``(rows, metadata)``: a memory-mapped TensorDict of batch size ``[n_steps]`` with the
-        nested keys of :data:`COLUMNS`, and the parsed ``metadata.json``.
+        nested keys of its layout's columns, and the parsed ``metadata.json``.
 
     Raises:
         FileNotFoundError: The directory, ``metadata.json``, a ``meta.json`` or a ``.memmap``
@@ -206,142 +291,28 @@ def read_dataset(path: str | os.PathLike) -> tuple[TensorDict, dict[str, Any]]:
             f"{path / METADATA_FILE}: format_version must be {DATASET_FORMAT_VERSION}, "
             f"got {metadata.get('format_version')!r}"
         )
-    for key in ("n_steps", "n_episodes", "obs_dim", "episode_lengths"):
+    for key in ("n_steps", "n_episodes", "obs_dim", "action_dim", "episode_lengths"):
         if key not in metadata:
             raise CorruptDatasetError(f"{path / METADATA_FILE}: missing field {key!r}")
-    for column in COLUMNS:
+    for column in DatasetLayout.from_metadata(metadata, path / METADATA_FILE).columns():
         _check_memmap_file(path, column)
     rows = TensorDict.load_memmap(path)
     _check_rows(rows, metadata, path)
     return rows, metadata
 
 
-class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
-    """Replay buffer over a project demonstration dataset, for ``load_dataset("kp:<name>")``.
-
-    Rows have batch size ``[n_steps]`` and the keys listed in :mod:`kan_policy.envs.demo_dataset`;
-    samplers such as ``SliceSampler(traj_key="episode")`` or the ``Sequence`` sample unit (which
-    reads ``("next", "done")``) give fixed-length windows. The storage is read-only
-    (``ImmutableDatasetWriter``).
-
-    Args:
-        dataset_id: Dataset name, e.g. ``"pusht_expert"``.
-        batch_size: Default number of elements per ``sample()``.
-        root: Folder holding the datasets; default :func:`default_dataset_root`.
-        generate: If the dataset is missing and this is True, collect it with the scripted expert
-            (expert datasets only); if False, raise ``FileNotFoundError`` with the command to run.
-        generate_episodes: Successful episodes to collect when generating.
-        generate_seed: Collection seed when generating.
-        generate_workers: Worker processes when generating.
-        **replay_buffer_kwargs: Forwarded to ``TensorDictReplayBuffer`` (``sampler``,
-            ``sample_unit``, ``transform``, ``collate_fn``, ``prefetch``, ``generator``...).
-
-    Attributes:
-        metadata: The parsed ``metadata.json``.
-    """
-
-    def __init__(
-        self,
-        dataset_id: str,
-        batch_size: int | None = None,
-        *,
-        root: str | os.PathLike | None = None,
-        generate: bool = False,
-        generate_episodes: int = 200,
-        generate_seed: int = 0,
-        generate_workers: int = 2,
-        **replay_buffer_kwargs: Any,
-    ):
-        for forbidden in ("storage", "writer"):
-            if forbidden in replay_buffer_kwargs:
-                raise TypeError(f"{forbidden}= is fixed by KPDemoExperienceReplay; do not pass it")
-        self.dataset_id = dataset_id
-        self.root = Path(root) if root is not None else default_dataset_root()
-        if not self._is_downloaded():
-            if not generate:
-                raise FileNotFoundError(self._missing_message(generate_episodes, generate_seed))
-            self._generate(generate_episodes, generate_seed, generate_workers)
-        rows, self.metadata = read_dataset(self.data_path)
-        self._warn_if_stale()
-        super().__init__(
-            storage=TensorStorage(rows),
-            writer=ImmutableDatasetWriter(),
-            batch_size=batch_size,
-            **replay_buffer_kwargs,
-        )
-
-    @property
-    def data_path_root(self) -> Path:
-        """Folder holding the datasets."""
-        return self.root
-
-    @property
-    def data_path(self) -> Path:
-        """This dataset's directory."""
-        return self.root / self.dataset_id
-
-    def _is_downloaded(self) -> bool:
-        return self.data_path.is_dir()
-
-    def _missing_message(self, episodes: int, seed: int) -> str:
-        from kan_policy.envs.demo_collection import collect_demos_command
-
-        head = f"dataset '{DATASET_PREFIX}:{self.dataset_id}' not found at {self.data_path}."
-        try:
-            env_id, source = parse_dataset_name(self.dataset_id)
-        except ValueError as err:
-            return f"{head} {err}"
-        if source == "human":
-            return (
-                f"{head} Import Diffusion Policy's pusht_cchi_v7_replay.zarr with "
-                f"kan_policy.envs.pusht.dp_zarr.import_pusht_zarr(zarr_path, env_id={env_id!r}, "
-                f"root={str(self.root)!r})."
-            )
-        command = collect_demos_command(env_id, episodes, seed, self.root)
-        return f"{head} Generate it with:\n  {command}\nor pass generate=True."
-
-    def _warn_if_stale(self) -> None:
-        """Warns when an expert dataset was collected by another version of the expert."""
-        if self.metadata.get("source") != "expert":
-            return
-        from kan_policy.envs.demo_collection import collect_demos_command, expert_policy_spec
-
-        env_id = self.metadata["env_id"]
-        try:
-            expert = expert_policy_spec(env_id)
-        except ValueError:  # data of a user's own env and policy
-            return
-        stored, current = self.metadata.get("expert_version"), expert.version
-        if self.metadata.get("expert") == expert.name and stored != current:
-            command = collect_demos_command(
-                env_id, self.metadata["n_episodes"], self.metadata["seed"], self.root
-            )
-            warnings.warn(
-                f"{self.data_path} was collected by expert version {stored!r}; the current "
-                f"expert is version {current!r}. Regenerate it with:\n  {command} --overwrite",
-                UserWarning,
-                stacklevel=3,
-            )
-
-    def _generate(self, episodes: int, seed: int, workers: int) -> None:
-        from kan_policy.envs.demo_collection import collect_demos
-
-        env_id, source = parse_dataset_name(self.dataset_id)
-        if source != "expert":
-            raise FileNotFoundError(self._missing_message(episodes, seed))
-        collect_demos(env_id, episodes, seed=seed, root=self.root, workers=workers)
-
-
-def _checked_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    missing = [k for k in COLUMNS if k not in columns]
+def _checked_columns(
+    columns: Mapping[str, np.ndarray], layout: DatasetLayout
+) -> dict[str, np.ndarray]:
+    spec = layout.columns()
+    missing = [k for k in spec if k not in columns]
     if missing:
         raise ValueError(f"columns lacks keys {missing}")
     n = len(columns["action"])
-    obs_dim = np.asarray(columns["observation"]).shape[-1]
     out = {}
-    for key, (dtype, row_shape) in COLUMNS.items():
+    for key, (dtype, row_shape) in spec.items():
         array = np.asarray(columns[key])
-        expected = (n, obs_dim) if row_shape == "obs" else (n, *row_shape)
+        expected = (n, *row_shape)
         if array.shape != expected:
             raise ValueError(f"columns[{key!r}] must have shape {expected}, got {array.shape}")
         if not np.can_cast(array.dtype, dtype, casting="same_kind"):

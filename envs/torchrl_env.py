@@ -1,4 +1,4 @@
-"""TorchRL factory for the ``KP/*`` Gymnasium environments (single or batched, DP-style seeding)."""
+"""TorchRL factory for the registered tasks' envs (single or batched, DP-style seeding)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,12 @@ import functools
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import torch
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import (
     CatFrames,
+    CatTensors,
     Compose,
     DoubleToFloat,
     EnvBase,
@@ -24,25 +26,24 @@ from torchrl.envs import (
 )
 from torchrl.envs.libs.gym import GymWrapper
 
+from kan_policy.envs.task_registry import TaskSpec, get_task
+
 OBS_HISTORY_KEY = "obs_history"
 
-#: Info entries recorded per step, with their TorchRL specs (float64 as the env computes them).
-INFO_SPECS: dict[str, dict[str, Unbounded]] = {
-    "pusht": {
-        "coverage": Unbounded(shape=(), dtype=torch.float64),
-        "is_success": Unbounded(shape=(), dtype=torch.bool),
-        "agent_pos": Unbounded(shape=(2,), dtype=torch.float64),
-        "block_pose": Unbounded(shape=(3,), dtype=torch.float64),
-    },
-}
-_ENV_INFO_FAMILY = {"KP/PushT-v0": "pusht", "KP/PushTKeypoints-v0": "pusht"}
+
+def info_specs(task: TaskSpec) -> dict[str, Unbounded]:
+    """TorchRL specs of the task's recorded ``info`` entries (dtypes as the env computes them)."""
+    return {
+        f.key: Unbounded(shape=f.shape, dtype=getattr(torch, np.dtype(f.dtype).name))
+        for f in task.info_fields
+    }
 
 
 class FirstResetSeed(gym.Wrapper):
     """Uses a fixed seed for the first `reset` that is called without one.
 
     TorchRL's `rollout` resets without a seed; this makes the first episode start from
-    ``reset(seed=seed)`` (for Push-T: DP's legacy initial state for that seed). Later unseeded
+    ``reset(seed=seed)`` (e.g. the task's test state for that seed). Later unseeded
     resets draw from the env's own `np_random`, which that first reset seeded, so the sequence
     of episodes is deterministic. An explicit seed (e.g. from TorchRL's `set_seed`) cancels it.
 
@@ -68,7 +69,7 @@ class FirstResetSeed(gym.Wrapper):
 
 
 def make_env(
-    env_id: str = "KP/PushT-v0",
+    env_id: str,
     *,
     num_envs: int | None = None,
     parallel: bool = False,
@@ -78,24 +79,26 @@ def make_env(
     render: bool = False,
     **gym_kwargs: Any,
 ) -> EnvBase:
-    """Builds a TorchRL env for a ``KP/*`` id, with DP-style per-env seeding.
+    """Builds a TorchRL env for a registered task, with DP-style per-env seeding.
 
-    Each env is a `GymWrapper` around ``gym.make(env_id, ...)`` that records the info entries
-    ``coverage``, ``is_success``, ``agent_pos`` and ``block_pose`` at every step, in a
-    `TransformedEnv` with ``DoubleToFloat(observation)`` (the Gymnasium env is float64 as DP; the
+    Each env is a `GymWrapper` around ``gym.make(env_id, ...)`` that records the task's
+    ``info_fields`` at every step, in a `TransformedEnv` with (for a dict observation space)
+    ``CatTensors`` of its entries in the task's layout order into ``observation``, then
+    ``DoubleToFloat(observation)`` (a Gymnasium env may be float64, as DP; the
     TorchRL ``observation`` is float32), `InitTracker`, ``StepCounter(max_steps)``, `RewardSum` and,
     if ``n_obs_steps`` is given, an ``obs_history`` entry ``[..., n_obs_steps, obs_dim]`` built by
     ``UnsqueezeTransform(-2)`` + ``CatFrames(padding="same")`` (the first frame is repeated at a
     reset; ``obs_history[..., -1, :] == observation``).
 
     Seeding rule: env ``i`` of a batch gets seed ``seed + i`` for its first episode (a single env
-    gets ``seed``), so 50 envs with ``seed=100000`` start from DP's test states 100000..100049.
+    gets ``seed``), so ``num_envs=task.test_episodes`` with ``seed=task.test_start_seed`` start
+    from the task's test states.
     Later episodes of env ``i`` are drawn from its `np_random`, seeded by that first reset. Calling
     TorchRL's ``env.set_seed(s)`` afterwards resets with TorchRL's own per-env seeds instead (not
     ``s + i``); build a new env to replay DP's test states.
 
     Args:
-        env_id: Registered ``KP/*`` Gymnasium id.
+        env_id: A registered task id (`kan_policy.envs.registered_tasks`).
         num_envs: None for one unbatched env; an int >= 1 for a batch of that many (batch size
             ``[num_envs]``; use 1 to get a batched env with one member, as
             `MultiStepActorWrapper` needs).
@@ -103,15 +106,17 @@ def make_env(
         seed: Seed of the first episode of env 0 (see the seeding rule), or None.
         n_obs_steps: Length of the observation history (>= 1), or None for no history.
         max_steps: Episode step limit (>= 1) for both Gymnasium's `TimeLimit` and TorchRL's
-            `StepCounter`; None keeps the id's registered limit (300 for Push-T).
+            `StepCounter`; None keeps the task's ``max_episode_steps``.
         render: Also return ``pixels`` (uint8 ``[..., H, W, 3]``) from ``render()``.
-        **gym_kwargs: Passed to ``gym.make`` (e.g. ``render_size=96``, ``damping``, ``legacy``).
+        **gym_kwargs: Passed to ``gym.make`` (e.g. ``render_size=96``).
 
     Returns:
         The TorchRL env.
+
+    Raises:
+        ValueError: An unregistered ``env_id`` (naming the registered ones) or a bad argument.
     """
-    if env_id not in _ENV_INFO_FAMILY:
-        raise ValueError(f"env_id must be one of {sorted(_ENV_INFO_FAMILY)}, got {env_id!r}")
+    get_task(env_id)
     for name, value in (
         ("num_envs", num_envs),
         ("n_obs_steps", n_obs_steps),
@@ -162,13 +167,18 @@ def _make_single_env(
         make_kwargs["max_episode_steps"] = max_steps
     if render:
         make_kwargs["render_mode"] = "rgb_array"
+    task = get_task(env_id)
     gym_env = FirstResetSeed(gym.make(env_id, **make_kwargs), seed)
     base = GymWrapper(gym_env, from_pixels=render, pixels_only=False)
-    info_spec = INFO_SPECS[_ENV_INFO_FAMILY[env_id]]
+    info_spec = info_specs(task)
     base.set_info_dict_reader(
-        default_info_dict_reader(list(info_spec), spec=Composite(dict(info_spec), shape=[]))
+        default_info_dict_reader(list(info_spec), spec=Composite(info_spec, shape=[]))
     )
-    transforms = [
+    transforms = []
+    if isinstance(gym_env.observation_space, gym.spaces.Dict):
+        names = [f.name for f in task.observation]
+        transforms.append(CatTensors(in_keys=names, out_key="observation", del_keys=True))
+    transforms += [
         DoubleToFloat(in_keys=["observation"]),
         InitTracker(),
         StepCounter(max_steps=max_steps),

@@ -66,6 +66,7 @@ from kan_policy.agents.evaluation.records import (
     save_records_csv,
     save_records_json,
 )
+from kan_policy.envs.task_registry import get_task
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 DEFAULT_VARIANTS = ("dp_c", "kp_c", "dp_t", "kp_t")
@@ -137,16 +138,19 @@ def compose_run_config(plan: ComparisonPlan, variant: str, seed: int) -> DictCon
     evaluation during training is off (every snapshot is evaluated afterwards on all test seeds).
     """
     settings = plan.evaluation
+    num_envs = min(settings.num_envs, settings.episodes or settings.num_envs)
     overrides = [
         f"seed={seed}",
         f"model.preset={plan.preset}",
         f"run_dir={plan.run_dir(variant, seed)}",
         f"device={plan.device}",
         f"threads={plan.threads}",
-        f"eval.episodes={settings.episodes}",
-        f"eval.start_seed={settings.start_seed}",
-        f"eval.num_envs={min(settings.num_envs, settings.episodes)}",
-        f"eval.max_steps={settings.max_steps}",
+        *[
+            f"eval.{name}={getattr(settings, name)}"  # None: the config's (the task's) own
+            for name in ("episodes", "start_seed", "max_steps")
+            if getattr(settings, name) is not None
+        ],
+        f"eval.num_envs={num_envs}",
         "eval.during_training_episodes=0",
         *([f"train.steps={plan.steps}"] if plan.steps is not None else []),
         *overrides_for(variant, plan.overrides),
@@ -421,7 +425,8 @@ def describe_settings(
         f"weights), top-k k={plan.top_k}.",
         f"- Test: {plan.evaluation.episodes} episodes per snapshot, seeds "
         f"{plan.evaluation.start_seed}..{plan.evaluation.seeds[-1]}, cap "
-        f"{plan.evaluation.max_steps} steps (dt 0.1 s), {cfg.policy.num_inference_steps} "
+        f"{plan.evaluation.max_steps} steps (dt {get_task(cfg.env).control_dt:g} s), "
+        f"{cfg.policy.num_inference_steps} "
         f"{cfg.policy.sampler.upper()} steps, sampling seed 0.",
         f"- Wall time: {clock.total / 60:.1f} min (training and final evaluation "
         f"{clock.training / 60:.1f} min, earlier snapshots {clock.evaluation / 60:.1f} min; "
@@ -469,6 +474,7 @@ def write_comparison(
             for m in figure_methods
         },
         out / "trajectories.png",
+        get_task(records[0].task),
         plot_episodes,
     )
     write_protocol_bars(results_by_rule[HEADLINE_RULE], out / "metrics.png")
@@ -570,6 +576,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             for variant in plan.variants
             for seed in plan.seeds
         }
+        tasks = {cfg.env for cfg in configs.values()}
+        if len(tasks) != 1:
+            raise ValueError(f"the runs of a comparison must share one env, got {sorted(tasks)}")
+        plan = dataclasses.replace(plan, evaluation=plan.evaluation.resolved(get_task(tasks.pop())))
     except (ValueError, HydraException, OmegaConfBaseException) as error:
         parser.error(str(error))
     if args.no_progress:

@@ -12,6 +12,8 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+from kan_policy.envs.task_registry import default_task_id, get_task
+
 
 @dataclass
 class ModelConfig:
@@ -78,9 +80,10 @@ class TrainConfig:
 class EvalConfig:
     """Rollouts: the final test and the periodic checks during training."""
 
-    episodes: int = 50
-    start_seed: int = 100000  # Diffusion Policy's Push-T test seeds 100000..100049
-    max_steps: int = 300
+    # None: the task's (its test seeds start_seed .. start_seed + episodes - 1, its episode cap).
+    episodes: int | None = None
+    start_seed: int | None = None
+    max_steps: int | None = None
     num_envs: int = 25  # envs stepped together (one batched forward per chunk)
     during_training_episodes: int = 10
 
@@ -96,7 +99,7 @@ class LoggerConfig:
 class OfflineConfig:
     """Top level of every offline recipe."""
 
-    env: str = "KP/PushTKeypoints-v0"
+    env: str = ""  # a registered task id; "": the registry's default task
     seed: int = 0
     device: str = "cpu"
     threads: int = 0  # torch intra-op threads per process; 0: torch's default (cores / processes)
@@ -126,18 +129,24 @@ def check_batch_split(batch_size: int, ranks: int, ranks_name: str) -> None:
 
 
 def validate(cfg: Any) -> None:
-    """Semantic checks Hydra's type checks cannot express.
+    """Semantic checks Hydra's type checks cannot express; an empty ``env`` becomes the default.
 
     Raises:
-        ValueError: Naming the offending key and the expected value.
+        ValueError: Naming the offending key and the expected value (for ``env``: the registered
+            tasks).
     """
+    if not cfg.env:
+        cfg.env = default_task_id()
+    get_task(cfg.env)
+    optional_positive = {"eval.episodes": cfg.eval.episodes, "eval.max_steps": cfg.eval.max_steps}
+    for key, value in optional_positive.items():
+        if value is not None and value < 1:
+            raise ValueError(f"{key} must be >= 1 or null (the task's), got {value}")
     positive = {
         "train.steps": cfg.train.steps,
         "train.batch_size": cfg.train.batch_size,
         "train.log_interval": cfg.train.log_interval,
         "train.checkpoint_interval": cfg.train.checkpoint_interval,
-        "eval.episodes": cfg.eval.episodes,
-        "eval.max_steps": cfg.eval.max_steps,
         "eval.num_envs": cfg.eval.num_envs,
         "data.episodes": cfg.data.episodes,
         "data.workers": cfg.data.workers,
@@ -166,5 +175,5 @@ def validate(cfg: Any) -> None:
         raise ValueError(
             f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
         )
-    if cfg.eval.start_seed < 0:
+    if cfg.eval.start_seed is not None and cfg.eval.start_seed < 0:
         raise ValueError(f"eval.start_seed must be >= 0, got {cfg.eval.start_seed}")

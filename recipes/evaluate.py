@@ -1,4 +1,4 @@
-"""Evaluate one or two Push-T policy snapshots on the test seeds and write a report folder.
+"""Evaluate one or two policy snapshots on their task's test seeds and write a report folder.
 
     python recipes/evaluate.py outputs/kp_c/KP_PushTKeypoints-v0/seed0            # a run folder
     python recipes/evaluate.py KP_C.ckpt DP_C.ckpt --episodes 50 --video 3 --out eval/kp_vs_dp
@@ -25,7 +25,6 @@ from pathlib import Path
 
 from evaluation_reports import write_checkpoint_bars, write_trajectory_figure, write_videos
 from snapshot_evaluation import (
-    SUPPORTED_ENV_IDS,
     EvaluationSettings,
     ResultsFolder,
     Snapshot,
@@ -40,13 +39,14 @@ from snapshot_evaluation import (
 )
 
 from kan_policy.agents.evaluation.summary_table import format_results_table
+from kan_policy.envs.task_registry import get_task
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     parser = argparse.ArgumentParser(
         prog="evaluate.py",
-        description="Evaluate Push-T policy snapshots (KP vs DP side by side with two).",
+        description="Evaluate policy snapshots (KP vs DP side by side with two).",
     )
     parser.add_argument(
         "checkpoints",
@@ -83,7 +83,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--env",
-        choices=SUPPORTED_ENV_IDS,
         default=None,
         help="require snapshots trained for this env (default: their own)",
     )
@@ -176,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         snapshots = load_snapshots(args)
         folder = ResultsFolder(args.out)
         for snapshot in snapshots:  # a conflict with --out's results fails before any rollout
-            folder.register(snapshot, settings)
+            folder.register(snapshot, settings.resolved(get_task(snapshot.env_id)))
     except (FileNotFoundError, ValueError) as error:
         parser.error(str(error))
 
@@ -184,10 +183,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     records_by_label, videos_by_label = {}, {}
     try:
         for label, snapshot in zip(labels, snapshots, strict=True):
-            print(
-                f"evaluating {snapshot.name} ({snapshot.path}) on seeds "
-                f"{settings.start_seed}..{settings.seeds[-1]}"
-            )
+            seeds = settings.resolved(get_task(snapshot.env_id)).seeds
+            print(f"evaluating {snapshot.name} ({snapshot.path}) on seeds {seeds[0]}..{seeds[-1]}")
             records, videos = evaluate_snapshot(
                 snapshot, folder, settings, progress=not args.no_progress
             )
@@ -204,13 +201,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     table, rows = format_results_table(all_records)
     print(table)
     (args.out / "summary.json").write_text(json.dumps(rows, indent=2))
-    write_trajectory_figure(records_by_label, args.out / "trajectories.png", args.plot_episodes)
+    task = get_task(snapshots[0].env_id)
+    write_trajectory_figure(
+        records_by_label, args.out / "trajectories.png", task, args.plot_episodes
+    )
     write_checkpoint_bars(records_by_label, args.out / "metrics.png")
     for label, videos in videos_by_label.items():
         video_dir = args.out / "videos"
         if len(snapshots) > 1:
             video_dir = video_dir / _slug(label)
-        write_videos(videos, video_dir)
+        write_videos(videos, video_dir, task)
     print(
         f"wrote {args.out}/: results.json, results.csv, summary.json, trajectories.png, "
         f"metrics.png{', videos/' if args.video else ''}"

@@ -1,4 +1,4 @@
-"""The figures and videos of an evaluation folder (Push-T): paths over the arena, bars, MP4s."""
+"""The figures and videos of an evaluation folder: paths over the task's plot area, bars, MP4s."""
 
 from __future__ import annotations
 
@@ -11,36 +11,36 @@ from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectori
 from kan_policy.agents.evaluation.protocol import ProtocolResult, evaluate_protocol
 from kan_policy.agents.evaluation.records import EpisodeRecord
 from kan_policy.agents.evaluation.video import write_mp4
-from kan_policy.envs.pusht.env import GOAL_POSE, TEE_OUTLINE, tee_to_world
+from kan_policy.envs.task_registry import TaskSpec, resolve
 
-PUSHT_VIDEO_FPS = 10.0  # the control rate, so videos play in real time
 BAR_METRICS = ("success", "execution_time", "curvature")
 
 
-def pusht_goal_outline() -> np.ndarray:
-    """The goal pose's T outline ``(8, 2)`` in world px."""
-    return tee_to_world(TEE_OUTLINE, GOAL_POSE[:2], float(GOAL_POSE[2]))
-
-
 def write_trajectory_figure(
-    records_by_method: Mapping[str, Sequence[EpisodeRecord]], path: Path, max_episodes: int = 4
+    records_by_method: Mapping[str, Sequence[EpisodeRecord]],
+    path: Path,
+    task: TaskSpec,
+    max_episodes: int = 4,
 ) -> Path:
-    """Agent paths of the first episodes over the Push-T arena, colour = local curvature.
+    """End-effector paths of the first episodes over the task's plot area, colour = curvature.
 
     Args:
         records_by_method: Panel title → records with positions (one panel each, side by side).
         path: Output PNG.
+        task: The task: plot extent, goal outline, y direction.
         max_episodes: Episodes drawn per panel.
 
     Returns:
         The path written.
     """
+    goal = resolve(task.plot.goal) if task.plot.goal is not None else None
     return plot_trajectories(
         records_by_method,
         path,
         max_episodes=max_episodes,
-        goal=pusht_goal_outline(),
-        invert_y=True,  # Push-T uses image coordinates (y down), as its renders
+        goal=goal() if goal is not None else None,
+        extent=task.plot.extent,
+        invert_y=task.plot.invert_y,
     )
 
 
@@ -75,17 +75,18 @@ def write_protocol_bars(
     return plot_metric_bars({variant: r for (_, variant), r in results.items()}, path, metrics)
 
 
-def write_videos(videos: Mapping[int, np.ndarray], directory: Path) -> list[Path]:
-    """``directory/episode_<seed>.mp4`` for every rendered episode.
+def write_videos(videos: Mapping[int, np.ndarray], directory: Path, task: TaskSpec) -> list[Path]:
+    """``directory/episode_<seed>.mp4`` for every rendered episode, in real time.
 
     Args:
         videos: Seed → RGB frames ``(T, H, W, 3)`` uint8.
         directory: Output folder.
+        task: The task (its control rate is the frame rate).
 
     Returns:
         The files written, by seed.
     """
     return [
-        write_mp4(frames, directory / f"episode_{seed}.mp4", fps=PUSHT_VIDEO_FPS)
+        write_mp4(frames, directory / f"episode_{seed}.mp4", fps=1.0 / task.control_dt)
         for seed, frames in sorted(videos.items())
     ]

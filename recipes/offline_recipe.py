@@ -15,7 +15,6 @@ import torch
 import torch.distributed as dist
 from config_schema import check_batch_split, validate
 from offline_setup import (
-    PUSHT_CONTROL_DT,
     VARIANT_LABELS,
     check_demonstrations,
     init_distributed,
@@ -35,12 +34,12 @@ from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.evaluation.summary_table import format_results_table
 from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
 from kan_policy.agents.window_sampler import make_window_buffer
+from kan_policy.envs.task_registry import get_task
 from kan_policy.modules.denoiser_factory import count_parameters
 
 
@@ -104,18 +103,20 @@ def run(cfg: DictConfig) -> dict | None:
     ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
 
     # EVALUATION during training (rank 0): success on the first test seeds, EMA weights.
-    make_env = make_eval_env_factory(cfg.env, policy_config.n_obs_steps, cfg.eval.max_steps)
+    task = get_task(cfg.env)
+    start_seed = cfg.eval.start_seed if cfg.eval.start_seed is not None else task.test_start_seed
+    max_steps = cfg.eval.max_steps if cfg.eval.max_steps is not None else task.max_episode_steps
+    make_env = make_eval_env_factory(cfg.env, policy_config.n_obs_steps, max_steps)
 
     def evaluate_during_training(ema_policy: DiffusionPolicy) -> dict[str, float]:
         records, _ = evaluate_policy(
             ema_policy,
             make_env,
-            start_seed=cfg.eval.start_seed,
+            start_seed=start_seed,
             episodes=cfg.eval.during_training_episodes,
             num_envs=min(cfg.eval.num_envs, cfg.eval.during_training_episodes),
-            max_steps=cfg.eval.max_steps,
-            dt=PUSHT_CONTROL_DT,
-            settings=PUSHT_METRIC_SETTINGS,
+            max_steps=max_steps,
+            task=task,
             progress=False,
         )
         return {
@@ -176,12 +177,11 @@ def run(cfg: DictConfig) -> dict | None:
     records, _ = evaluate_policy(
         ema.module,
         make_env,
-        start_seed=cfg.eval.start_seed,
-        episodes=cfg.eval.episodes,
+        start_seed=start_seed,
+        episodes=cfg.eval.episodes if cfg.eval.episodes is not None else task.test_episodes,
         num_envs=cfg.eval.num_envs,
-        max_steps=cfg.eval.max_steps,
-        dt=PUSHT_CONTROL_DT,
-        settings=PUSHT_METRIC_SETTINGS,
+        max_steps=max_steps,
+        task=task,
         labels=EpisodeLabels(
             checkpoint_id="last",
             checkpoint_step=cfg.train.steps,

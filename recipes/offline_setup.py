@@ -25,8 +25,8 @@ from kan_policy.agents.evaluation.rollout import EnvFactory
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from kan_policy.envs.demo_collection import collect_demos_command
+from kan_policy.envs.task_registry import get_task
 
-PUSHT_CONTROL_DT = 0.1  # s (10 Hz control)
 VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
 
 # Short names the paper uses for the variants.
@@ -137,7 +137,7 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
     """``make(first_seed, num_envs, render)`` of batched envs seeded ``first_seed + i``.
 
     Args:
-        env_id: A ``KP/*`` id.
+        env_id: A registered task id.
         n_obs_steps: Observation history length To of the policy.
         max_steps: Step cap of an episode.
 
@@ -157,17 +157,6 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
         )
 
     return make
-
-
-def env_dims(env_id: str) -> tuple[int, int]:
-    """``(obs_dim, action_dim)`` of an env, read from its TorchRL specs."""
-    env = kan_policy.envs.make_env(env_id)
-    try:
-        obs_dim = env.observation_spec["observation"].shape[-1]
-        action_dim = env.action_spec.shape[-1]
-    finally:
-        env.close()
-    return int(obs_dim), int(action_dim)
 
 
 # ----------------------------------------------------------------------------- policy
@@ -194,7 +183,8 @@ def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> Diffus
 
 def check_demonstrations(rows: TensorDict, metadata: dict[str, Any], env_id: str) -> None:
     """The dataset must have been made for ``env_id`` and match its dims."""
-    obs_dim, action_dim = env_dims(env_id)
+    task = get_task(env_id)
+    obs_dim, action_dim = task.obs_dim, task.action_dim
     data_obs, data_act = rows["observation"].shape[-1], rows["action"].shape[-1]
     if metadata.get("env_id") not in (None, env_id):
         raise ValueError(f"dataset was made for {metadata.get('env_id')!r}, not {env_id!r}")

@@ -20,10 +20,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from offline_setup import PUSHT_CONTROL_DT, VARIANT_LABELS, env_dims, make_eval_env_factory
+from offline_setup import VARIANT_LABELS, make_eval_env_factory
 
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
     load_records_json,
@@ -32,9 +31,8 @@ from kan_policy.agents.evaluation.records import (
 )
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.envs.task_registry import TaskSpec, get_task
 
-#: Envs whose episodes the rollout turns into records (Push-T coverage, score, agent path).
-SUPPORTED_ENV_IDS: tuple[str, ...] = ("KP/PushTKeypoints-v0", "KP/PushT-v0")
 MANIFEST_FORMAT = "kan_policy.evaluation_manifest"
 MANIFEST_VERSION = 1
 RESULTS_FILE = "results.json"
@@ -65,13 +63,13 @@ def _bounded_int(text: str, low: int) -> int:
 def add_rollout_arguments(parser: argparse.ArgumentParser) -> None:
     """The rollout options shared by ``evaluate.py`` and ``compare.py``."""
     parser.add_argument(
-        "--episodes", type=positive_int, default=50, help="test episodes (default: 50)"
+        "--episodes", type=positive_int, default=None, help="test episodes (default: the task's)"
     )
     parser.add_argument(
         "--start-seed",
         type=non_negative_int,
-        default=100000,
-        help="seed of the first episode (default: 100000, DP's Push-T test seeds)",
+        default=None,
+        help="seed of the first episode (default: the task's first test seed)",
     )
     parser.add_argument(
         "--num-envs", type=positive_int, default=25, help="envs stepped together (default: 25)"
@@ -79,8 +77,8 @@ def add_rollout_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-steps",
         type=positive_int,
-        default=300,
-        help="step cap per episode at 10 Hz (default: 300 = 30 s)",
+        default=None,
+        help="step cap per episode (default: the task's episode cap)",
     )
 
 
@@ -100,20 +98,23 @@ def add_runtime_arguments(parser: argparse.ArgumentParser) -> None:
 class EvaluationSettings:
     """Which episodes to run and how.
 
+    ``None`` for ``start_seed``, ``episodes`` or ``max_steps`` means the task's test seeds and
+    episode cap (:meth:`resolved`).
+
     Attributes:
-        start_seed: Seed of the first test episode (Push-T test: Diffusion Policy's 100000).
+        start_seed: Seed of the first test episode.
         episodes: Number of test episodes (seeds ``start_seed .. start_seed + episodes - 1``).
         num_envs: Envs stepped together (the policy's batch size).
-        max_steps: Step cap of an episode (Push-T: 300 steps = 30 s).
+        max_steps: Step cap of an episode.
         sampling_seed: Seed of the diffusion sampling noise (``None``: global RNG).
         num_inference_steps: Denoising steps; ``None`` keeps the snapshot's own.
         video_episodes: Render the first N episodes (frames returned for MP4 export).
     """
 
-    start_seed: int = 100000
-    episodes: int = 50
+    start_seed: int | None = None
+    episodes: int | None = None
     num_envs: int = 25
-    max_steps: int = 300
+    max_steps: int | None = None
     sampling_seed: int | None = 0
     num_inference_steps: int | None = None
     video_episodes: int = 0
@@ -122,18 +123,32 @@ class EvaluationSettings:
         minimum = {"start_seed": 0, "episodes": 1, "num_envs": 1, "max_steps": 1}
         minimum |= {"video_episodes": 0}
         for name, low in minimum.items():
-            _check_int(name, getattr(self, name), low)
+            if getattr(self, name) is not None:
+                _check_int(name, getattr(self, name), low)
         for name in ("sampling_seed", "num_inference_steps"):
             if getattr(self, name) is not None:
                 _check_int(name, getattr(self, name), 0 if name == "sampling_seed" else 1)
-        if self.video_episodes > self.episodes:
+        if self.episodes is not None and self.video_episodes > self.episodes:
             raise ValueError(
                 f"video_episodes ({self.video_episodes}) must be <= episodes ({self.episodes})"
             )
 
+    def resolved(self, task: TaskSpec) -> EvaluationSettings:
+        """These settings with the task's test seeds and episode cap where they are ``None``."""
+        defaults = {
+            "start_seed": task.test_start_seed,
+            "episodes": task.test_episodes,
+            "max_steps": task.max_episode_steps,
+        }
+        return dataclasses.replace(
+            self, **{k: v for k, v in defaults.items() if getattr(self, k) is None}
+        )
+
     @property
     def seeds(self) -> range:
-        """The test seeds, in order."""
+        """The test seeds, in order (of resolved settings)."""
+        if self.start_seed is None or self.episodes is None:
+            raise ValueError("seeds of unresolved settings: call resolved(task) first")
         return range(self.start_seed, self.start_seed + self.episodes)
 
 
@@ -154,7 +169,7 @@ class Snapshot:
     Attributes:
         path: The snapshot file.
         policy: The policy (eval mode), with the requested number of inference steps.
-        env_id: The env it was trained for (one of :data:`SUPPORTED_ENV_IDS`).
+        env_id: The registered task it was trained for.
         labels: Variant, training seed, checkpoint id and step of the records.
         sha256: Hex digest of the file (tells two snapshots with the same name apart).
     """
@@ -227,11 +242,11 @@ def load_snapshot(
         path, expected_env_id=expected_env_id, map_location=device
     )
     env_id = policy.config.env_id
-    if env_id not in SUPPORTED_ENV_IDS:
-        raise ValueError(
-            f"{path} was trained for env {env_id!r}; this runner evaluates {SUPPORTED_ENV_IDS}"
-        )
-    obs_dim, action_dim = env_dims(env_id)
+    try:
+        task = get_task(env_id)
+    except ValueError as err:
+        raise ValueError(f"{path} was trained for env {env_id!r}: {err}") from None
+    obs_dim, action_dim = task.obs_dim, task.action_dim
     if (policy.config.obs_dim, policy.config.action_dim) != (obs_dim, action_dim):
         raise ValueError(
             f"{path} has obs/action sizes ({policy.config.obs_dim}, {policy.config.action_dim}) "
@@ -421,6 +436,7 @@ def evaluate_snapshot(
         ``(records of all requested seeds sorted by seed, {seed: frames (T, H, W, 3) uint8})``;
         frames exist only for video episodes run now (not for resumed ones).
     """
+    settings = settings.resolved(get_task(snapshot.env_id))
     done = folder.register(snapshot, settings)
     todo = [s for s in settings.seeds if s not in done]
     if done.intersection(settings.seeds):
@@ -439,8 +455,7 @@ def evaluate_snapshot(
             episodes=settings.episodes,
             num_envs=min(settings.num_envs, len(todo)),
             max_steps=settings.max_steps,
-            dt=PUSHT_CONTROL_DT,
-            settings=PUSHT_METRIC_SETTINGS,
+            task=get_task(snapshot.env_id),
             labels=snapshot.labels,
             sampling_seed=settings.sampling_seed,
             skip_seeds=sorted(done),

@@ -24,6 +24,14 @@ from kan_policy.envs.dataset_catalog import (
 )
 from kan_policy.envs.demo_collection import PolicySpec, attempt_seed, collect_demos
 from kan_policy.envs.demo_dataset import CorruptDatasetError, read_dataset
+from kan_policy.envs.task_registry import (
+    EpisodeOutcome,
+    InfoField,
+    LayoutField,
+    TaskSpec,
+    register_task,
+    registered_tasks,
+)
 
 register_kp_datasets()
 
@@ -63,8 +71,38 @@ class ToyEnv(gym.Env):
         }
 
 
-if "KPTest/Toy-v0" not in gym.registry:
-    gym.register("KPTest/Toy-v0", entry_point=ToyEnv, max_episode_steps=8)
+def toy_outcome(info):
+    return EpisodeOutcome(success=bool(info["is_success"][-1]), score=float(info["coverage"].max()))
+
+
+if "KPTest/Toy-v0" not in registered_tasks():
+    register_task(
+        TaskSpec(
+            env_id="KPTest/Toy-v0",
+            entry_point=ToyEnv,
+            family="toy",
+            dataset_name="toy",
+            control_dt=0.1,
+            max_episode_steps=8,
+            test_start_seed=0,
+            test_episodes=2,
+            observation=(LayoutField("agent", 2, "px"), LayoutField("block", 3, "px")),
+            action=(LayoutField("target", 2, "px"),),
+            info_fields=(
+                InfoField("coverage", (), "float64"),
+                InfoField("is_success", (), "bool"),
+                InfoField("agent_pos", (2,), "float64", "px"),
+                InfoField("block_pose", (3,), "float64"),
+            ),
+            state_keys=("agent_pos", "block_pose"),
+            demo_info_keys=("coverage", "is_success", "agent_pos"),
+            outcome=toy_outcome,
+            end_effector_key="agent_pos",
+            length_unit="px",
+            speed_epsilon=2.0,
+            min_speed=10.0,
+        )
+    )
 
 
 class ToyPolicy:
@@ -223,7 +261,7 @@ def test_load_dataset_replay_buffer(tmp_path):
 def test_missing_dataset_says_how_to_generate(tmp_path):
     with pytest.raises(FileNotFoundError) as err:
         load_dataset("kp:pusht_expert", root=tmp_path)
-    command = "python recipes/collect_demos.py --env KP/PushT-v0 --episodes 200 --seed 0"
+    command = "kan-policy collect --env KP/PushT-v0 --episodes 200 --seed 0"
     command += f" --out {tmp_path}"
     assert command in str(err.value)
 

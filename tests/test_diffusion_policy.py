@@ -21,7 +21,6 @@ from tiny_training import (
 import kan_policy.envs
 from kan_policy.agents.diffusion_actor import make_chunked_policy, make_diffusion_actor
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import (
     load_policy_snapshot,
@@ -29,6 +28,7 @@ from kan_policy.agents.policy_checkpoint import (
     save_policy_snapshot,
 )
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.envs import get_task
 from kan_policy.modules.lazy_compile import set_compile_enabled
 
 ENV_ID = "KP/PushT-v0"
@@ -178,8 +178,7 @@ def test_evaluate_policy_records_one_episode_per_seed():
         episodes=3,
         num_envs=2,
         max_steps=10,
-        dt=0.1,
-        settings=PUSHT_METRIC_SETTINGS,
+        task=get_task(ENV_ID),
         labels=labels,
         skip_seeds=[100001],
         progress=False,
@@ -211,8 +210,7 @@ def test_evaluate_policy_keeps_the_thread_count(monkeypatch):
         episodes=4,
         num_envs=2,
         max_steps=3,
-        dt=0.1,
-        settings=PUSHT_METRIC_SETTINGS,
+        task=get_task(ENV_ID),
         progress=False,
     )
     assert torch.get_num_threads() == 1

@@ -8,6 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kan_policy.agents.evaluation import metrics as m
+from kan_policy.envs import get_task
+from kan_policy.envs.pusht.task import episode_success, pusht_score
 
 
 def circle(radius: float, n: int, turns: float = 1.0) -> np.ndarray:
@@ -214,23 +216,22 @@ class TestTimeSuccessScore:
             m.execution_time(-1, 0.1)
 
     def test_success_and_score(self):
-        assert not m.episode_success([0.1, 0.95, 0.9])
-        assert m.episode_success([0.1, 0.951])
-        assert m.pusht_score([0.2, 0.76, 0.5]) == pytest.approx(0.8)
-        assert m.pusht_score([0.99]) == 1.0
+        assert not episode_success([0.1, 0.95, 0.9])
+        assert episode_success([0.1, 0.951])
+        assert pusht_score([0.2, 0.76, 0.5]) == pytest.approx(0.8)
+        assert pusht_score([0.99]) == 1.0
         assert m.mean_score([[0.1, 0.5], [1.0], [0.0, 0.3]]) == pytest.approx(0.6)
         with pytest.raises(ValueError, match="coverage"):
-            m.pusht_score([1.5])
+            pusht_score([1.5])
 
     def test_trajectory_metrics_uses_the_settings(self):
         positions = circle(100.0, 200, turns=0.5)
-        results = m.trajectory_metrics(positions, 0.1, m.PUSHT_METRIC_SETTINGS)
+        pusht_settings = m.task_metric_settings(get_task("KP/PushT-v0"))
+        results = m.trajectory_metrics(positions, 0.1, pusht_settings)
         assert set(results) == {"curvature", "curvature_gated", "curvature_arc_weighted", "dsj"}
         assert results["curvature"].unit == "1/px"
-        assert (
-            results["curvature"].settings["speed_epsilon"] == m.PUSHT_METRIC_SETTINGS.speed_epsilon
-        )
-        assert results["curvature_gated"].settings["min_speed"] == m.PUSHT_METRIC_SETTINGS.min_speed
+        assert results["curvature"].settings["speed_epsilon"] == pusht_settings.speed_epsilon == 2.0
+        assert results["curvature_gated"].settings["min_speed"] == pusht_settings.min_speed == 10.0
 
 
 class TestBadInput:

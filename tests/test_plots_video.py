@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from kan_policy.agents.evaluation import metrics as m
 from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
 from kan_policy.agents.evaluation.protocol import evaluate_protocol
-from kan_policy.agents.evaluation.records import build_pusht_episode_record
+from kan_policy.agents.evaluation.records import build_task_episode_record
 from kan_policy.agents.evaluation.video import write_mp4
+from kan_policy.envs import get_task
 
 
 def episode(variant, seed, wiggle, training_seed=0, step=50):
@@ -18,12 +18,11 @@ def episode(variant, seed, wiggle, training_seed=0, step=50):
     positions = np.stack(
         [100 + 300 * t, 200 + 100 * np.sin(2 * np.pi * t) + wiggle * np.sin(40 * t)], axis=1
     )
-    return build_pusht_episode_record(
+    return build_task_episode_record(
+        get_task("KP/PushT-v0"),
         positions=positions,
-        dt=0.1,
         steps=79,
-        coverage=np.linspace(0.0, 0.9 + 0.01 * seed % 10, 79),
-        settings=m.PUSHT_METRIC_SETTINGS,
+        info={"coverage": np.linspace(0.0, 0.9 + 0.01 * seed % 10, 79)},
         seed=seed,
         inference_latency_ms=5.0,
         checkpoint_id=f"step={step}",

@@ -66,8 +66,8 @@ def test_single_env_seed_and_later_episodes_are_deterministic():
         second = env.reset()["observation"].clone()
         return first, second
 
-    a_first, a_second = starts(make_env(seed=100007))
-    b_first, b_second = starts(make_env(seed=100007))
+    a_first, a_second = starts(make_env("KP/PushT-v0", seed=100007))
+    b_first, b_second = starts(make_env("KP/PushT-v0", seed=100007))
     np.testing.assert_array_equal(a_first[:2].numpy(), dp_agent_start(100007))
     assert torch.equal(a_first, b_first) and torch.equal(a_second, b_second)
     assert not torch.equal(a_first, a_second)
@@ -102,7 +102,7 @@ def test_render_adds_pixels():
 )
 def test_bad_arguments_raise(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs))):
-        make_env(**kwargs)
+        make_env(**{"env_id": "KP/PushT-v0", **kwargs})
 
 
 @pytest.mark.slow

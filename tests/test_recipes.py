@@ -14,8 +14,9 @@ import pytest
 from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
 
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.envs import get_task
 from kan_policy.envs.dataset_catalog import dataset_name
-from kan_policy.envs.demo_dataset import EPISODE_COLUMNS, concat_episodes, write_dataset
+from kan_policy.envs.demo_dataset import DatasetLayout, concat_episodes, write_dataset
 
 REPO = Path(__file__).resolve().parents[1]
 RECIPES = REPO / "recipes"
@@ -51,7 +52,7 @@ def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0, metada
                 "next.agent_pos": walk[1:, -2:],
             }
         )
-    assert set(episodes[0]) == set(EPISODE_COLUMNS)
+    assert set(episodes[0]) == set(DatasetLayout.of_task(get_task(ENV_ID)).episode_columns())
     metadata = {"env_id": ENV_ID, "source": "expert", **dict(metadata_fields)}
     write_dataset(concat_episodes(episodes), metadata, Path(root) / dataset_name(ENV_ID))
 

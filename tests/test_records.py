@@ -10,13 +10,17 @@ import pytest
 from kan_policy.agents.evaluation import metrics as m
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
-    build_pusht_episode_record,
+    build_task_episode_record,
     load_records_csv,
     load_records_json,
     recompute_metrics,
     save_records_csv,
     save_records_json,
 )
+from kan_policy.envs import get_task
+
+PUSHT = get_task("KP/PushT-v0")
+PUSHT_SETTINGS = m.task_metric_settings(PUSHT)
 
 
 def pusht_record(seed: int = 100000, coverage=(0.1, 0.5, 0.97), still: bool = False, **overrides):
@@ -26,10 +30,8 @@ def pusht_record(seed: int = 100000, coverage=(0.1, 0.5, 0.97), still: bool = Fa
         positions = np.full((40, 2), 256.0)
     fields = dict(
         positions=positions,
-        dt=0.1,
         steps=39,
-        coverage=np.array(coverage),
-        settings=m.PUSHT_METRIC_SETTINGS,
+        info={"coverage": np.array(coverage)},
         seed=seed,
         inference_latency_ms=12.5,
         checkpoint_id="epoch=0050",
@@ -39,7 +41,7 @@ def pusht_record(seed: int = 100000, coverage=(0.1, 0.5, 0.97), still: bool = Fa
         task="PushT",
     )
     fields.update(overrides)
-    return build_pusht_episode_record(**fields)
+    return build_task_episode_record(PUSHT, **fields)
 
 
 def test_build_derives_outcome_and_metrics():
@@ -48,7 +50,7 @@ def test_build_derives_outcome_and_metrics():
     assert record.score == pytest.approx(0.8)
     assert record.coverage_max == pytest.approx(0.76)
     assert record.execution_time == pytest.approx(3.9)
-    expected = m.trajectory_metrics(record.positions, 0.1, m.PUSHT_METRIC_SETTINGS)
+    expected = m.trajectory_metrics(record.positions, 0.1, PUSHT_SETTINGS)
     assert record.curvature == expected["curvature"].value
     assert record.curvature_gated == expected["curvature_gated"].value
     assert record.curvature_arc_weighted == expected["curvature_arc_weighted"].value

@@ -4,20 +4,18 @@
 """
 
 from kan_policy.agents.evaluation.metrics import (
-    PUSHT_METRIC_SETTINGS,
     ROBOT_METRIC_SETTINGS,
     MetricResult,
     TrajectoryMetricSettings,
     arc_length_weighted_curvature,
     dimensionless_squared_jerk,
-    episode_success,
     execution_time,
     local_curvature,
     mean_curvature,
     mean_score,
-    pusht_score,
     speed_gated_curvature,
     steps_until_success,
+    task_metric_settings,
     trajectory_metrics,
 )
 from kan_policy.agents.evaluation.protocol import (
@@ -33,7 +31,7 @@ from kan_policy.agents.evaluation.protocol import (
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
     build_episode_record,
-    build_pusht_episode_record,
+    build_task_episode_record,
     load_records_csv,
     load_records_json,
     recompute_metrics,
@@ -43,7 +41,6 @@ from kan_policy.agents.evaluation.records import (
 
 __all__ = [
     "HEADLINE_RULE",
-    "PUSHT_METRIC_SETTINGS",
     "ROBOT_METRIC_SETTINGS",
     "EpisodeRecord",
     "MetricResult",
@@ -52,9 +49,8 @@ __all__ = [
     "TrajectoryMetricSettings",
     "arc_length_weighted_curvature",
     "build_episode_record",
-    "build_pusht_episode_record",
+    "build_task_episode_record",
     "dimensionless_squared_jerk",
-    "episode_success",
     "evaluate_protocol",
     "execution_time",
     "load_records_csv",
@@ -63,7 +59,6 @@ __all__ = [
     "mean_curvature",
     "mean_score",
     "protocol_relative_improvements",
-    "pusht_score",
     "recompute_metrics",
     "relative_improvement",
     "render_table_markdown",
@@ -72,5 +67,6 @@ __all__ = [
     "select_checkpoints",
     "speed_gated_curvature",
     "steps_until_success",
+    "task_metric_settings",
     "trajectory_metrics",
 ]

@@ -1,9 +1,9 @@
-"""Trajectory metrics of the KAN Policy paper: curvature (eq. 11), DSJ (eq. 12), time, success.
+"""Trajectory metrics of the KAN Policy paper: curvature (eq. 11), DSJ (eq. 12), time, score.
 
 All functions are pure numpy and take executed end-effector positions ``(N, 2)`` or ``(N, 3)``
 sampled at the control period ``dt`` (seconds). 2-D positions are embedded as ``(x, y, 0)``.
 
-Conventions (see ``/work/shared/docs/style-and-metrics.md`` Part B):
+Conventions:
 
 * Derivatives are second-order central differences at the interior samples ``k = 1 … N-2``:
   ``v_k = (p_{k+1} - p_{k-1}) / (2 dt)``, ``a_k = (p_{k+1} - 2 p_k + p_{k-1}) / dt²``
@@ -21,16 +21,17 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+if TYPE_CHECKING:
+    from kan_policy.envs.task_registry import TaskSpec
+
 DsjNormalisation = Literal["path_length", "amplitude", "peak_speed"]
 DSJ_NORMALISATIONS: tuple[str, ...] = ("path_length", "amplitude", "peak_speed")
 _RELATIVE_AMPLITUDE_FLOOR = 1e-9
-PUSHT_SUCCESS_THRESHOLD = 0.95
-"""Coverage above which a Push-T episode succeeds (Diffusion Policy's ``success_threshold``)."""
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,7 @@ class TrajectoryMetricSettings:
     """Physical parameters of the smoothness metrics for one task.
 
     Attributes:
-        length_unit: Unit of the positions, e.g. ``"px"`` (Push-T) or ``"m"`` (robot end effector).
+        length_unit: Unit of the positions, e.g. ``"px"`` (planar tasks) or ``"m"`` (robots).
         speed_epsilon: ``v_ε`` in ``length_unit``/s; the curvature regulariser is ``gamma = v_ε³``.
         min_speed: Speed gate in ``length_unit``/s for the speed-gated curvature.
         smoothing_sigma: Gaussian smoothing in samples applied before differentiating, or ``None``.
@@ -128,13 +129,17 @@ def _check_smoothing_sigma(smoothing_sigma: object) -> float | None:
     return None if smoothing_sigma is None else _check_positive("smoothing_sigma", smoothing_sigma)
 
 
-# About 1 % and 5 % of the typical peak agent speed (Push-T ~200 px/s, robot EE ~0.2 m/s).
-PUSHT_METRIC_SETTINGS = TrajectoryMetricSettings(
-    length_unit="px", speed_epsilon=2.0, min_speed=10.0
-)
+# For robot tasks in metres: about 1 % and 5 % of a typical peak end-effector speed (~0.2 m/s).
 ROBOT_METRIC_SETTINGS = TrajectoryMetricSettings(
     length_unit="m", speed_epsilon=0.002, min_speed=0.01
 )
+
+
+def task_metric_settings(task: TaskSpec) -> TrajectoryMetricSettings:
+    """The metric settings a registered task declares (length unit, ``v_ε``, speed gate)."""
+    return TrajectoryMetricSettings(
+        length_unit=task.length_unit, speed_epsilon=task.speed_epsilon, min_speed=task.min_speed
+    )
 
 
 def as_positions_3d(positions: ArrayLike) -> np.ndarray:
@@ -523,42 +528,6 @@ def execution_time(n_steps: int, dt: float) -> MetricResult:
         raise ValueError(f"n_steps must be a non-negative int, got {n_steps!r}")
     dt = _check_positive("dt", dt)
     return MetricResult("execution_time", n_steps * dt, "s", int(n_steps), 0, {"dt": dt})
-
-
-def _coverage_array(coverage: ArrayLike) -> np.ndarray:
-    array = np.asarray(coverage, dtype=np.float64)
-    if array.ndim != 1 or array.size == 0:
-        raise ValueError(f"coverage must have shape (T,) with T >= 1, got {array.shape}")
-    if not np.all(np.isfinite(array)) or array.min() < 0 or array.max() > 1:
-        raise ValueError("coverage values must be finite and within [0, 1]")
-    return array
-
-
-def episode_success(coverage: ArrayLike, threshold: float = PUSHT_SUCCESS_THRESHOLD) -> bool:
-    """Push-T success: ``max_t coverage_t > threshold``.
-
-    Args:
-        coverage: Per-step goal coverage fractions, shape ``(T,)``, in ``[0, 1]``.
-        threshold: Success threshold on coverage.
-
-    Returns:
-        Whether the episode succeeded.
-    """
-    return bool(_coverage_array(coverage).max() > _check_positive("threshold", threshold))
-
-
-def pusht_score(coverage: ArrayLike, threshold: float = PUSHT_SUCCESS_THRESHOLD) -> float:
-    """Diffusion Policy's per-episode Push-T score ``max_t clip(coverage_t / threshold, 0, 1)``.
-
-    Args:
-        coverage: Per-step goal coverage fractions, shape ``(T,)``, in ``[0, 1]``.
-        threshold: Coverage that earns full credit.
-
-    Returns:
-        Score in ``[0, 1]`` (dimensionless).
-    """
-    array = _coverage_array(coverage)
-    return float(np.clip(array / _check_positive("threshold", threshold), 0.0, 1.0).max())
 
 
 def mean_score(episode_rewards: Sequence[ArrayLike]) -> float:

@@ -21,9 +21,6 @@ from kan_policy.agents.evaluation.metrics import local_curvature
 from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
-PUSHT_ARENA_EXTENT: tuple[float, float, float, float] = (0.0, 512.0, 0.0, 512.0)
-"""Push-T arena ``(x_min, x_max, y_min, y_max)`` in pixels."""
-
 GoalOutline = np.ndarray | Callable[[Axes], None]
 
 
@@ -91,8 +88,8 @@ def plot_trajectories(
         max_episodes: Episodes drawn per method, >= 1.
         goal: Optional goal outline: a polygon ``(M, 2)`` in position units, or a callable that
             draws on a matplotlib ``Axes``.
-        extent: ``(x_min, x_max, y_min, y_max)``; default: the Push-T arena for ``"px"`` records,
-            otherwise the data bounds with a 5 % margin.
+        extent: ``(x_min, x_max, y_min, y_max)`` (e.g. the task's ``plot.extent``); default:
+            the data bounds with a 5 % margin.
         invert_y: Draw y downwards (image convention).
 
     Returns:
@@ -120,7 +117,7 @@ def plot_trajectories(
     lines = {m: [_segment_curvature(r) for r in records] for m, records in drawn.items()}
     norm = _colour_norm([c for per_method in lines.values() for _, c in per_method])
     if extent is None:
-        extent = PUSHT_ARENA_EXTENT if unit == "px" else _data_extent(drawn)
+        extent = _data_extent(drawn)
 
     figure = Figure(figsize=(5.0 * len(drawn) + 1.0, 5.0), layout="constrained")
     axes = figure.subplots(1, len(drawn), squeeze=False)[0]

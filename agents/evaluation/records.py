@@ -11,7 +11,7 @@ import csv
 import dataclasses
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,11 +21,11 @@ from numpy.typing import ArrayLike
 from kan_policy.agents.evaluation.metrics import (
     TrajectoryMetricSettings,
     as_positions_3d,
-    episode_success,
     execution_time,
-    pusht_score,
+    task_metric_settings,
     trajectory_metrics,
 )
+from kan_policy.envs.task_registry import TaskSpec
 
 RECORDS_FORMAT = "kan_policy.episode_records"
 RECORDS_VERSION = 1
@@ -36,9 +36,9 @@ class EpisodeRecord:
     """Outcome and trajectory metrics of one evaluation episode of one checkpoint.
 
     Attributes:
-        seed: Environment reset seed of the episode (e.g. 100000-100049 for Push-T test).
-        success: Whether the task was solved (Push-T: max coverage > 0.95).
-        score: Per-episode score in ``[0, 1]`` (Push-T: DP's ``max clip(coverage / 0.95)``).
+        seed: Environment reset seed of the episode (e.g. one of the task's test seeds).
+        success: Whether the task was solved (the task's outcome rule).
+        score: Per-episode task score in ``[0, 1]`` (the task's outcome rule).
         coverage_max: Largest goal coverage in ``[0, 1]`` (``NaN`` for tasks without coverage).
         steps: Env steps executed until termination (first success or the cap).
         execution_time: ``steps * dt`` in seconds.
@@ -56,7 +56,7 @@ class EpisodeRecord:
         checkpoint_step: Training step (or epoch) of the checkpoint; orders checkpoints for "last".
         training_seed: Seed of the training run that produced the checkpoint.
         variant: Method name, e.g. ``"DP-C"``, ``"KP-C"``, ``"DP-T"``, ``"KP-T"``.
-        task: Task name, e.g. ``"PushT"``.
+        task: Task name (the registered env id).
         positions: Executed positions ``(N, 2|3)`` in ``length_unit``, or ``None`` (CSV files).
     """
 
@@ -169,7 +169,6 @@ _FLOAT_FIELDS = (
     "inference_latency_ms",
 )
 _INT_FIELDS = ("seed", "steps", "checkpoint_step", "training_seed")
-_STR_FIELDS = ("length_unit", "checkpoint_id", "variant", "task")
 SCALAR_FIELDS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(EpisodeRecord) if f.name != "positions"
 )
@@ -247,25 +246,27 @@ def build_episode_record(
     )
 
 
-def build_pusht_episode_record(
-    *, coverage: ArrayLike, settings: TrajectoryMetricSettings, **fields: object
+def build_task_episode_record(
+    spec: TaskSpec, *, info: Mapping[str, ArrayLike], **fields: object
 ) -> EpisodeRecord:
-    """Record of a Push-T episode, deriving success, score and coverage max from per-step coverage.
+    """Record of an episode of a registered task: outcome, ``dt`` and metric settings from it.
 
     Args:
-        coverage: Per-step goal coverage ``(T,)`` in ``[0, 1]``.
-        settings: Metric settings (``length_unit`` should be ``"px"``).
-        **fields: The remaining keyword arguments of :func:`build_episode_record`.
+        spec: The task.
+        info: Per-step values ``(T, ...)`` of the task's info fields its outcome rule reads.
+        **fields: The remaining keyword arguments of :func:`build_episode_record` (``positions``,
+            ``steps``, ``seed``, latency and provenance).
 
     Returns:
         The record.
     """
-    coverage = np.asarray(coverage, dtype=np.float64)
+    outcome = spec.episode_outcome({k: np.asarray(v) for k, v in info.items()})
     return build_episode_record(
-        success=episode_success(coverage),
-        score=pusht_score(coverage),
-        coverage_max=float(coverage.max()),
-        settings=settings,
+        success=outcome.success,
+        score=outcome.score,
+        coverage_max=outcome.coverage_max,
+        dt=spec.control_dt,
+        settings=task_metric_settings(spec),
         **fields,
     )
 

@@ -1,10 +1,12 @@
-"""Batched evaluation rollouts of a diffusion policy in TorchRL envs, one record per episode.
+"""Batched evaluation rollouts of a chunked policy in a task's TorchRL envs, one record per episode.
 
 Episodes run in rounds of ``num_envs`` envs stepped together (one batched policy call per
 chunk). Each env plays exactly one episode: TorchRL's ``rollout(break_when_all_done=True)``
 stops stepping an env once it is done (success terminates, the step cap truncates) and the
 first ``done`` marks the episode's end. The env factory owns seeding: env ``i`` of a round
-starting at ``first_seed`` must start from ``reset(seed=first_seed + i)``.
+starting at ``first_seed`` must start from ``reset(seed=first_seed + i)``. The task says how an
+episode's outcome is read from the recorded ``info`` entries and which of them holds the
+end-effector positions of the trajectory metrics.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from tqdm.auto import tqdm
 
 from kan_policy.agents.diffusion_actor import make_chunked_policy
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.evaluation.metrics import TrajectoryMetricSettings
-from kan_policy.agents.evaluation.records import EpisodeRecord, build_pusht_episode_record
+from kan_policy.agents.evaluation.records import EpisodeRecord, build_task_episode_record
+from kan_policy.envs.task_registry import TaskSpec
 
 #: ``make_env(first_seed, num_envs, render) -> batched TorchRL env`` with an ``obs_history`` key.
 EnvFactory = Callable[[int, int, bool], EnvBase]
@@ -30,13 +32,16 @@ EnvFactory = Callable[[int, int, bool], EnvBase]
 
 @dataclass(frozen=True)
 class EpisodeLabels:
-    """Provenance written into every record (which checkpoint, which run, which task)."""
+    """Provenance written into every record (which checkpoint, which run, which task).
+
+    ``task`` empty: the evaluated task's env id.
+    """
 
     checkpoint_id: str = "live"
     checkpoint_step: int = 0
     training_seed: int = 0
     variant: str = "policy"
-    task: str = "PushT"
+    task: str = ""
 
 
 class InferenceTimer:
@@ -100,12 +105,11 @@ def evaluate_policy(
     policy: DiffusionPolicy,
     make_env: EnvFactory,
     *,
+    task: TaskSpec,
     start_seed: int,
     episodes: int,
     num_envs: int,
     max_steps: int,
-    dt: float,
-    settings: TrajectoryMetricSettings,
     labels: EpisodeLabels | None = None,
     sampling_seed: int | None = 0,
     skip_seeds: Sequence[int] = (),
@@ -117,13 +121,12 @@ def evaluate_policy(
 
     Args:
         policy: The policy (evaluated in ``eval`` mode, chunks executed open loop).
-        make_env: Factory of batched envs (see :data:`EnvFactory`).
-        start_seed: Seed of the first episode (Push-T test: 100000).
+        make_env: Factory of batched envs of ``task`` (see :data:`EnvFactory`).
+        task: The task: outcome rule, end-effector key, control period and metric settings.
+        start_seed: Seed of the first episode (e.g. ``task.test_start_seed``).
         episodes: Number of episodes.
         num_envs: Envs per round (the policy's batch size).
-        max_steps: Step cap of an episode (Push-T: 300).
-        dt: Control period in seconds (Push-T: 0.1).
-        settings: Units and parameters of the smoothness metrics.
+        max_steps: Step cap of an episode (e.g. ``task.max_episode_steps``).
         labels: Provenance of the records.
         sampling_seed: Seed of the policy's sampling noise (``None``: global RNG); each round
             reseeds from it and its first episode seed, so a resumed evaluation draws the
@@ -168,7 +171,7 @@ def evaluate_policy(
             finally:
                 _close_keeping_threads(env)
             round_records = _round_records(
-                rollout, round_seeds, dt=dt, settings=settings, labels=labels, timer=timer
+                rollout, round_seeds, task=task, labels=labels, timer=timer
             )
             if render:
                 ends = _first_done_index(rollout["next", "done"].squeeze(-1))
@@ -201,26 +204,25 @@ def _round_records(
     rollout,
     seeds: Sequence[int],
     *,
-    dt: float,
-    settings: TrajectoryMetricSettings,
+    task: TaskSpec,
     labels: EpisodeLabels,
     timer: InferenceTimer,
 ) -> list[EpisodeRecord]:
     done = rollout["next", "done"].squeeze(-1)
     ends = _first_done_index(done)
-    start_pos = rollout["agent_pos"][:, 0].cpu().numpy()
-    next_pos = rollout["next", "agent_pos"].cpu().numpy()
-    coverage = rollout["next", "coverage"].cpu().numpy()
+    key = task.end_effector_key
+    start_pos = rollout[key][:, 0].cpu().numpy()
+    next_pos = rollout["next", key].cpu().numpy()
+    info = {f.key: rollout["next", f.key].cpu().numpy() for f in task.info_fields}
     records = []
     for i, seed in enumerate(seeds):
         end = int(ends[i])
         positions = np.concatenate([start_pos[i : i + 1], next_pos[i, : end + 1]], axis=0)
         records.append(
-            build_pusht_episode_record(
-                coverage=coverage[i, : end + 1],
-                settings=settings,
+            build_task_episode_record(
+                task,
+                info={k: v[i, : end + 1] for k, v in info.items()},
                 positions=positions,
-                dt=dt,
                 steps=end + 1,
                 seed=seed,
                 inference_latency_ms=timer.median_ms(),
@@ -228,7 +230,7 @@ def _round_records(
                 checkpoint_step=labels.checkpoint_step,
                 training_seed=labels.training_seed,
                 variant=labels.variant,
-                task=labels.task,
+                task=labels.task or task.env_id,
             )
         )
     return records

@@ -17,7 +17,7 @@ def write_mp4(frames: ArrayLike, path: str | Path, fps: float = 10.0) -> Path:
     Args:
         frames: RGB frames, shape ``(T, H, W, 3)``, dtype ``uint8``, ``T >= 1``.
         path: Output file ending in ``.mp4``; parent folders are created.
-        fps: Frames per second (Push-T control rate: 10).
+        fps: Frames per second (the task's control rate plays in real time).
 
     Returns:
         The path written.

@@ -14,13 +14,18 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import EzPickle
 
 from kan_policy.envs.pusht.keypoints import farthest_point_keypoints
+from kan_policy.envs.pusht.rendering import render_pusht_frame
+from kan_policy.envs.pusht.task import (
+    CONTROL_HZ,
+    N_BLOCK_KEYPOINTS,
+    SUCCESS_THRESHOLD,
+    WORKSPACE_SIZE,
+)
 
 _arbiter_count = pymunk._chipmunk_cffi.lib.cpArbiterGetCount
 
 # --- Diffusion Policy's constants (diffusion_policy/env/pusht/pusht_env.py) -------------------
-WORKSPACE_SIZE = 512
 SIM_HZ = 100
-CONTROL_HZ = 10
 N_SUBSTEPS = SIM_HZ // CONTROL_HZ
 SIM_DT = 1.0 / SIM_HZ
 K_P = 100.0
@@ -34,9 +39,7 @@ TEE_LENGTH = 4.0
 WALL_RADIUS = 2.0
 WALLS = (((5, 506), (5, 5)), ((5, 5), (506, 5)), ((506, 5), (506, 506)), ((5, 506), (506, 506)))
 GOAL_POSE = np.array([256.0, 256.0, np.pi / 4])
-SUCCESS_THRESHOLD = 0.95
 DEFAULT_DAMPING = 0.0
-N_BLOCK_KEYPOINTS = 9
 STATE_DIM = 5
 SIM_STATE_DIM = 10
 
@@ -432,8 +435,6 @@ class PushTEnv(gym.Env, EzPickle):
             return None
         if self._space is None:
             raise ResetNeeded("PushTEnv.render called before reset(); call reset() first")
-        from kan_policy.envs.pusht.rendering import render_pusht_frame
-
         block_pose = self._block_pose()
         return render_pusht_frame(
             block_polygons=[

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from kan_policy.envs.pusht.env import WORKSPACE_SIZE
+from kan_policy.envs.pusht.task import WORKSPACE_SIZE
 
 # DP's pygame colour names, as RGB.
 BACKGROUND_RGB = (255, 255, 255)

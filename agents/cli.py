@@ -1,0 +1,87 @@
+"""The ``kan-policy`` command: ``kan-policy collect ...`` (more subcommands to come).
+
+Installed as a console script with the package, so it works from any directory without the
+repository's ``recipes/`` folder::
+
+    kan-policy collect --env KP/PushT-v0 --episodes 200 --seed 0 --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Sequence
+
+from kan_policy.envs import default_task_id, registered_tasks
+from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from kan_policy.envs.demo_collection import collect_demos
+
+
+def add_collect_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``kan-policy collect``."""
+    parser.add_argument(
+        "--env",
+        default=default_task_id(),
+        choices=registered_tasks(),
+        help=f"registered task (default: {default_task_id()})",
+    )
+    parser.add_argument("--episodes", type=int, default=200, help="successful episodes wanted")
+    parser.add_argument("--seed", type=int, default=0, help="collection seed (>= 0)")
+    parser.add_argument("--out", default=None, help="dataset root (default: project data root)")
+    parser.add_argument("--name", default=None, help="dataset name (default: per env id)")
+    parser.add_argument("--workers", type=int, default=2, help="worker processes")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="discard data collected with other settings"
+    )
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    """Collect scripted-expert demonstrations (resumable: rerun the same command)."""
+    root = args.out if args.out is not None else default_dataset_root()
+    name = args.name if args.name is not None else dataset_name(args.env)
+    start = time.perf_counter()
+    path = collect_demos(
+        args.env,
+        args.episodes,
+        seed=args.seed,
+        root=root,
+        name=name,
+        workers=args.workers,
+        overwrite=args.overwrite,
+    )
+    print(f"wrote {path} in {(time.perf_counter() - start) / 60:.1f} min")
+    print(f"load it with load_dataset('kp:{name}', root={str(root)!r})")
+    return 0
+
+
+_SUBCOMMANDS: dict[str, tuple[str, Callable, Callable]] = {
+    "collect": (
+        "collect scripted-expert demonstrations into a kp: dataset",
+        add_collect_arguments,
+        run_collect,
+    ),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``kan-policy`` parser with one subparser per subcommand."""
+    parser = argparse.ArgumentParser(prog="kan-policy", description=__doc__.splitlines()[0])
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    for name, (help_text, add_arguments, _) in _SUBCOMMANDS.items():
+        add_arguments(subparsers.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``kan-policy`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _SUBCOMMANDS[args.command][2](args)
+    except ValueError as error:  # bad input: the message says what and which choices exist
+        parser.error(str(error))
+    return 2  # unreachable: parser.error exits
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,84 @@
+"""The task registry: entries agree with their envs, bad specs and unknown ids are refused."""
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from kan_policy.envs import get_task, registered_tasks
+from kan_policy.envs.dataset_catalog import dataset_name, parse_dataset_name
+from kan_policy.envs.demo_collection import collect_demos, expert_policy_spec
+from kan_policy.envs.task_registry import resolve
+
+
+@pytest.mark.parametrize("env_id", registered_tasks())
+def test_entry_matches_its_env(env_id):
+    task = get_task(env_id)
+    env = gym.make(env_id, disable_env_checker=True)
+    try:
+        obs, info = env.reset(seed=task.test_start_seed)
+        assert np.asarray(obs).shape == (task.obs_dim,)
+        assert env.action_space.shape == (task.action_dim,)
+        assert env.spec.max_episode_steps == task.max_episode_steps
+        _, _, _, _, info = env.step(env.action_space.sample())
+        for field in task.info_fields:
+            value = np.asarray(info[field.key])
+            assert value.shape == field.shape and value.dtype == np.dtype(field.dtype), field.key
+        assert env.metadata.get("render_fps", 1 / task.control_dt) == pytest.approx(
+            1 / task.control_dt
+        )
+    finally:
+        env.close()
+    outcome = task.episode_outcome({f.key: np.asarray(info[f.key])[None] for f in task.info_fields})
+    assert 0.0 <= outcome.score <= 1.0
+    assert parse_dataset_name(dataset_name(env_id)) == (env_id, "expert")
+    if task.demos.expert is not None:
+        assert expert_policy_spec(env_id).version
+    if task.plot.goal is not None:
+        assert resolve(task.plot.goal)().shape[-1] == 2
+
+
+def test_pusht_entries_hold_diffusion_policys_values():
+    for env_id in ("KP/PushT-v0", "KP/PushTKeypoints-v0"):
+        task = get_task(env_id)
+        assert list(task.test_seeds) == list(range(100000, 100050))
+        assert (task.max_episode_steps, task.control_dt, task.length_unit) == (300, 0.1, "px")
+        assert task.plot.extent == (0.0, 512.0, 0.0, 512.0)
+    assert get_task("KP/PushT-v0").obs_dim == 5 and get_task("KP/PushTKeypoints-v0").obs_dim == 20
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: get_task("KP/Nope-v0"),
+        lambda: dataset_name("KP/Nope-v0"),
+        lambda: collect_demos("KP/Nope-v0", 1, progress=False),
+    ],
+)
+def test_unregistered_ids_name_the_registered_ones(call):
+    with pytest.raises(ValueError, match="KP/PushT-v0"):
+        call()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"end_effector_key": "nowhere"}, "end_effector_key"),
+        ({"state_keys": ("agent_pos", "nowhere")}, "state_keys"),
+        ({"control_dt": 0.0}, "control_dt"),
+        ({"test_episodes": 0}, "test_episodes"),
+        ({"observation": ()}, "observation"),
+        ({"dataset_name": "a b"}, "dataset_name"),
+    ],
+)
+def test_bad_specs_are_refused(change, message):
+    with pytest.raises(ValueError, match=message):
+        dataclasses.replace(get_task("KP/PushT-v0"), **change)
+
+
+def test_a_registered_id_is_not_replaced_silently():
+    from kan_policy.envs.task_registry import register_task
+
+    with pytest.raises(ValueError, match="registered already"):
+        register_task(get_task("KP/PushT-v0"))
