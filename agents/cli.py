@@ -1,14 +1,18 @@
-"""The ``kan-policy`` command: ``kan-policy collect ...`` (more subcommands to come).
+"""The ``kan-policy`` command: collect demonstrations, train, evaluate and compare.
 
 Installed as a console script with the package, so it works from any directory without the
-repository's ``recipes/`` folder::
+repository's ``recipes/`` folder (which holds thin scripts over the same functions)::
 
     kan-policy collect --env KP/PushT-v0 --episodes 200 --seed 0 --workers 2
+    kan-policy train kp_c env=KP/PushT-v0 train.steps=2000      # Hydra overrides, validated
+    kan-policy evaluate outputs/kp_c/KP_PushT-v0/seed0 --episodes 50
+    kan-policy compare --seeds 0 1 2 --preset cpu
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Callable, Sequence
 
@@ -54,11 +58,60 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``kan-policy train``."""
+    from kan_policy.agents.training.hydra_entry import config_variants
+
+    parser.add_argument("variant", choices=config_variants(), help="the variant to train")
+    parser.add_argument(
+        "overrides", nargs="*", metavar="KEY=VALUE", help="Hydra overrides, e.g. train.steps=200"
+    )
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Train (and test) one variant offline; rerunning the same command resumes."""
+    from kan_policy.agents.training.hydra_entry import compose_config, train
+
+    train(compose_config(args.variant, args.overrides))
+    return 0
+
+
+def _add_forwarded_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("arguments", nargs=argparse.REMAINDER, help="see --help of the command")
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Evaluate policy snapshots into a report folder."""
+    from kan_policy.agents.evaluation.evaluate_command import main as evaluate_main
+
+    return evaluate_main(args.arguments)
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """Train and compare variants under the paper's protocol."""
+    from kan_policy.agents.evaluation.comparison import main as compare_main
+
+    return compare_main(args.arguments)
+
+
+# Commands whose options are their own parser's (``kan-policy evaluate --help``).
+_FORWARDED = ("evaluate", "compare")
 _SUBCOMMANDS: dict[str, tuple[str, Callable, Callable]] = {
     "collect": (
         "collect scripted-expert demonstrations into a kp: dataset",
         add_collect_arguments,
         run_collect,
+    ),
+    "train": ("train one variant offline and test it", add_train_arguments, run_train),
+    "evaluate": (
+        "evaluate policy snapshots on the test seeds",
+        _add_forwarded_arguments,
+        run_evaluate,
+    ),
+    "compare": (
+        "train and compare variants (paper protocol)",
+        _add_forwarded_arguments,
+        run_compare,
     ),
 }
 
@@ -74,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``kan-policy`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in _FORWARDED:  # their own parsers answer --help and report errors
+        return _SUBCOMMANDS[argv[0]][2](argparse.Namespace(arguments=argv[1:]))
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -9,7 +9,7 @@ With no arguments: generates the Push-T scripted-expert demonstrations if missin
 Config: recipes/configs/dp_t_offline.yaml (schema: recipes/config_schema.py).
 """
 
-from offline_entry import hydra_main
+from kan_policy.agents.training.hydra_entry import hydra_main
 
 main = hydra_main("dp_t_offline")
 

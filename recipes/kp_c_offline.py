@@ -10,7 +10,7 @@ With no arguments: generates the Push-T scripted-expert demonstrations if missin
 Config: recipes/configs/kp_c_offline.yaml (schema: recipes/config_schema.py).
 """
 
-from offline_entry import hydra_main
+from kan_policy.agents.training.hydra_entry import hydra_main
 
 main = hydra_main("kp_c_offline")
 

@@ -71,10 +71,9 @@ def synthetic_records():
 @pytest.fixture
 def compare(monkeypatch):
     """The ``compare`` recipe module, imported in this process."""
-    monkeypatch.syspath_prepend(str(RECIPES))
-    import compare
+    from kan_policy.agents.evaluation import comparison
 
-    return compare
+    return comparison
 
 
 def test_report_has_table_i_layout_improvements_and_an_empty_paper_block(compare, tmp_path):

@@ -66,13 +66,14 @@ def run_evaluate_process(*args, cwd):
 
 @pytest.fixture
 def evaluate_main(monkeypatch, single_thread):
-    """``evaluate.main`` in this process (recipes import each other by file name)."""
-    monkeypatch.syspath_prepend(str(RECIPES))
+    """``kan-policy evaluate`` in this process."""
     monkeypatch.setenv("KAN_POLICY_COMPILE", "0")
-    import evaluate
+    from kan_policy.agents.evaluation import evaluate_command
 
     def main(*args):
-        return evaluate.main([*map(str, args), "--no-progress", "--max-steps", str(MAX_STEPS)])
+        return evaluate_command.main(
+            [*map(str, args), "--no-progress", "--max-steps", str(MAX_STEPS)]
+        )
 
     return main
 

@@ -2,8 +2,9 @@
 
 Reads top to bottom: demonstrations -> policy -> window buffer -> loss -> optimizer/EMA ->
 TorchRL Trainer (resumable, Ctrl-C safe) -> final evaluation on the test seeds -> results.
-Each ``recipes/<variant>_offline.py`` only picks its config file; all use one schema
-(``recipes/config_schema.py``). Runs under ``torchrun --nproc_per_node=N`` as DDP.
+``kan-policy train <variant>`` and each ``recipes/<variant>_offline.py`` only pick the variant's
+config file; all use one schema (:mod:`~kan_policy.agents.training.config_schema`). Runs under
+``torchrun --nproc_per_node=N`` as DDP.
 """
 
 from __future__ import annotations
@@ -13,8 +14,19 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-from config_schema import check_batch_split, validate
-from offline_setup import (
+from omegaconf import DictConfig
+from torch.nn.parallel import DistributedDataParallel
+from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
+
+from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.ema import EMAModel
+from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
+from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
+from kan_policy.agents.evaluation.summary_table import format_results_table
+from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
+from kan_policy.agents.training.config_schema import check_batch_split, validate
+from kan_policy.agents.training.run_setup import (
     VARIANT_LABELS,
     check_demonstrations,
     init_distributed,
@@ -27,17 +39,6 @@ from offline_setup import (
     run_identity,
     select_train_episodes,
 )
-from omegaconf import DictConfig
-from torch.nn.parallel import DistributedDataParallel
-from torchrl.checkpoint import Checkpoint, resolve_checkpoint_path
-
-from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
-from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
-from kan_policy.agents.evaluation.summary_table import format_results_table
-from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
 from kan_policy.agents.window_sampler import make_window_buffer
 from kan_policy.envs.task_registry import get_task
 from kan_policy.modules.denoiser_factory import count_parameters

@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from offline_setup import VARIANT_LABELS, make_eval_env_factory
 
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.records import (
@@ -31,6 +30,7 @@ from kan_policy.agents.evaluation.records import (
 )
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.agents.training.run_setup import VARIANT_LABELS, make_eval_env_factory
 from kan_policy.envs.task_registry import TaskSpec, get_task
 
 MANIFEST_FORMAT = "kan_policy.evaluation_manifest"

@@ -21,9 +21,10 @@ from collections.abc import Callable
 
 import torch
 import torch.multiprocessing as mp
-from config_schema import check_batch_split, validate
-from offline_setup import make_demonstrations
 from omegaconf import DictConfig
+
+from kan_policy.agents.training.config_schema import check_batch_split, validate
+from kan_policy.agents.training.run_setup import make_demonstrations
 
 RecipeBody = Callable[[DictConfig], object]
 

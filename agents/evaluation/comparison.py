@@ -1,0 +1,617 @@
+"""Reproduce the paper's Push-T comparison: DP-C, KP-C, DP-T and KP-T under one protocol.
+
+    kan-policy compare --seeds 0 1 2 --preset cpu --episodes 50 --out outputs/compare
+    kan-policy compare --preset paper --device cuda --steps 100000 --snapshots 10
+
+(``python recipes/compare.py`` is the same command.) Every variant is trained by
+:func:`~kan_policy.agents.training.offline_run.run` (the body of ``kan-policy train``)
+on the same demonstrations, with the same training seeds and step budget, saving ``--snapshots``
+EMA snapshots per run. Each snapshot is evaluated on the same test seeds (the final one by the
+recipe itself, the earlier ones here, resumably). The paper's protocol then selects checkpoints per
+training seed (headline: mean of the top-k by test score; also max and last) and averages over
+seeds. Writes to ``--out``: ``table.md`` (Table I layout, relative improvements, an empty column
+block for the paper's numbers, settings and wall time), ``results.json``/``.csv`` (every episode),
+``protocol.json``, ``trajectories.png`` (best checkpoint of the first seed of each variant) and
+``metrics.png``. Rerunning the same command resumes training and evaluation where they stopped.
+Extra recipe settings go through ``--override KEY=VALUE`` (Hydra syntax, applied to every variant).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from hydra.errors import HydraException
+from omegaconf import DictConfig
+from omegaconf.errors import OmegaConfBaseException
+
+from kan_policy.agents.evaluation.protocol import (
+    HEADLINE_RULE,
+    SELECTION_RULES,
+    TABLE_PAIRS,
+    ProtocolResult,
+    evaluate_protocol,
+    render_table_markdown,
+    select_checkpoints,
+    summarise_checkpoints,
+)
+from kan_policy.agents.evaluation.records import (
+    EpisodeRecord,
+    load_records_json,
+    save_records_csv,
+    save_records_json,
+)
+from kan_policy.agents.evaluation.reports import write_protocol_bars, write_trajectory_figure
+from kan_policy.agents.evaluation.snapshot_evaluation import (
+    EvaluationSettings,
+    ResultsFolder,
+    add_rollout_arguments,
+    add_runtime_arguments,
+    evaluate_snapshot,
+    load_snapshot,
+    non_negative_int,
+    positive_int,
+    set_threads,
+)
+from kan_policy.agents.training.config_schema import validate
+from kan_policy.agents.training.hydra_entry import compose_config, config_variants
+from kan_policy.agents.training.offline_run import run
+from kan_policy.agents.training.run_setup import VARIANT_LABELS, make_demonstrations
+from kan_policy.envs.task_registry import get_task
+
+DEFAULT_VARIANTS = ("dp_c", "kp_c", "dp_t", "kp_t")
+WALL_TIME_FILE = "wall_time.json"
+
+#: The KAN Policy paper's Table I, Push-T rows: method -> metric ("success" in %, "execution_time"
+#: in s, "curvature", "dsj") -> value. Deliberately EMPTY: we do not have the paper's numbers.
+#: A maintainer copying them from the paper fills this in; the table then shows them and their
+#: relative improvements next to ours.
+PAPER_TABLE_I_PUSHT: dict[str, dict[str, float]] = {
+    "DP-C": {},
+    "KP-C": {},
+    "DP-T": {},
+    "KP-T": {},
+}
+
+
+@dataclass(frozen=True)
+class ComparisonPlan:
+    """What to train and how to evaluate it.
+
+    Attributes:
+        variants: Recipe names (``dp_c``, ``kp_c``, ``dp_t``, ``kp_t``, ablations).
+        seeds: Training seeds (the same for every variant).
+        steps: Optimisation steps per run (``None``: the recipes' default).
+        preset: Model size preset, ``"cpu"`` or ``"paper"``.
+        snapshots: Snapshots evaluated per run (evenly spaced, the last one included).
+        top_k: ``k`` of the headline top-k selection.
+        evaluation: Test episodes and sampling (the same for every snapshot).
+        out: Output folder (runs go to ``out/runs/<variant>/seed<seed>``).
+        device: Torch device.
+        threads: Torch intra-op threads (``0``: torch's default).
+        overrides: Extra Hydra overrides, e.g. ``("data.episodes=50",)``; a ``variant:`` prefix
+            limits one to that variant (``"dp_t:+model.overrides.n_layer=2"``).
+    """
+
+    variants: tuple[str, ...]
+    seeds: tuple[int, ...]
+    steps: int | None
+    preset: str
+    snapshots: int
+    top_k: int
+    evaluation: EvaluationSettings
+    out: Path
+    device: str = "cpu"
+    threads: int = 0
+    overrides: tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if not self.variants or len(set(self.variants)) != len(self.variants):
+            raise ValueError(f"variants must be distinct and not empty, got {self.variants}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds must be distinct and not empty, got {self.seeds}")
+        if self.steps is not None and self.snapshots > self.steps:
+            raise ValueError(f"snapshots ({self.snapshots}) must be <= steps ({self.steps})")
+
+    def run_dir(self, variant: str, seed: int) -> Path:
+        """Folder of one training run."""
+        return self.out / "runs" / variant / f"seed{seed}"
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def compose_run_config(plan: ComparisonPlan, variant: str, seed: int) -> DictConfig:
+    """The config of one run: the variant's training config + overrides.
+
+    Evaluation settings are the plan's, snapshots are evenly spaced, and the periodic
+    evaluation during training is off (every snapshot is evaluated afterwards on all test seeds).
+    """
+    settings = plan.evaluation
+    num_envs = min(settings.num_envs, settings.episodes or settings.num_envs)
+    overrides = [
+        f"seed={seed}",
+        f"model.preset={plan.preset}",
+        f"run_dir={plan.run_dir(variant, seed)}",
+        f"device={plan.device}",
+        f"threads={plan.threads}",
+        *[
+            f"eval.{name}={getattr(settings, name)}"  # None: the config's (the task's) own
+            for name in ("episodes", "start_seed", "max_steps")
+            if getattr(settings, name) is not None
+        ],
+        f"eval.num_envs={num_envs}",
+        "eval.during_training_episodes=0",
+        *([f"train.steps={plan.steps}"] if plan.steps is not None else []),
+        *overrides_for(variant, plan.overrides),
+    ]
+    cfg = compose_config(variant, overrides)
+    cfg.train.eval_interval = math.ceil(cfg.train.steps / plan.snapshots)
+    if plan.snapshots > cfg.train.steps:
+        raise ValueError(f"snapshots ({plan.snapshots}) must be <= train.steps ({cfg.train.steps})")
+    validate(cfg)  # fail before the first run trains, not at the third
+    return cfg
+
+
+def overrides_for(variant: str, overrides: Sequence[str]) -> list[str]:
+    """The overrides that apply to ``variant``: unprefixed ones and ``"<variant>:..."`` ones."""
+    chosen = []
+    for override in overrides:
+        prefix, colon, rest = override.partition(":")
+        if colon and "=" not in prefix and prefix in available_variants():
+            if prefix == variant:
+                chosen.append(rest)
+        else:
+            chosen.append(override)
+    return chosen
+
+
+def final_records_path(run_dir: Path) -> Path:
+    """Where ``offline_recipe.run`` writes the evaluation of the final (``last``) snapshot."""
+    return run_dir / "eval" / "results.json"
+
+
+def train_if_needed(cfg: DictConfig, settings: EvaluationSettings) -> list[EpisodeRecord] | None:
+    """Train (or resume) one run and return the recipe's records of its final snapshot.
+
+    A run whose final evaluation already covers the test seeds is not touched again.
+
+    Returns:
+        The records, or ``None`` if training was interrupted before the end.
+    """
+    path = final_records_path(Path(cfg.run_dir))
+    if path.exists():
+        records = load_records_json(path)
+        if sorted(r.seed for r in records) == list(settings.seeds):
+            return records
+    if run(cfg) is None:
+        return None
+    return load_records_json(path)
+
+
+def intermediate_snapshots(run_dir: Path, final_step: int) -> list[Path]:
+    """The run's ``step_*.ckpt`` snapshots before the final step (that one is ``last``)."""
+    found = []
+    for path in sorted((run_dir / "snapshots").glob("step_*.ckpt")):
+        step = int(path.stem.removeprefix("step_"))
+        if step < final_step:
+            found.append(path)
+    return found
+
+
+@dataclass
+class WallClock:
+    """Seconds spent per phase, accumulated over every session of one ``--out`` folder.
+
+    A rerun that resumes adds its own time, so the reported total is the cost of the whole
+    comparison, not of the last session.
+
+    Attributes:
+        training: Training plus the recipe's evaluation of the final snapshot, s.
+        evaluation: Evaluation of the earlier snapshots, s.
+        sessions: Number of sessions accumulated.
+    """
+
+    training: float = 0.0
+    evaluation: float = 0.0
+    sessions: int = 0
+
+    @property
+    def total(self) -> float:
+        """All phases, s."""
+        return self.training + self.evaluation
+
+    @classmethod
+    def load(cls, path: Path) -> WallClock:
+        """The clock stored at ``path`` (zero if the file does not exist)."""
+        if not path.exists():
+            return cls()
+        try:
+            return cls(**json.loads(path.read_text()))
+        except (json.JSONDecodeError, TypeError) as error:
+            raise ValueError(f"{path}: not a wall-time file ({error})") from error
+
+    def save(self, path: Path) -> None:
+        """Write the clock as JSON."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(dataclasses.asdict(self)))
+
+
+class TrainingInterruptedError(Exception):
+    """Training stopped before its last step (Ctrl-C caught by the trainer)."""
+
+
+def train_and_evaluate(
+    plan: ComparisonPlan,
+    configs: Mapping[tuple[str, int], DictConfig],
+    *,
+    clock: WallClock,
+    progress: bool = True,
+) -> list[EpisodeRecord]:
+    """Train every run, then evaluate its earlier snapshots on the test seeds.
+
+    Args:
+        plan: The comparison.
+        configs: ``(variant, seed)`` → recipe config of the run.
+        clock: Accumulates the time spent (also when interrupted).
+        progress: Show progress bars.
+
+    Returns:
+        Every episode record of every run.
+
+    Raises:
+        TrainingInterruptedError: If a run's training was stopped early.
+    """
+    records: list[EpisodeRecord] = []
+    for (variant, seed), cfg in configs.items():
+        print(f"=== {VARIANT_LABELS[variant]} seed {seed}: {cfg.run_dir}")
+        tic = time.perf_counter()
+        try:
+            final = train_if_needed(cfg, plan.evaluation)
+        finally:
+            clock.training += time.perf_counter() - tic
+        if final is None:
+            raise TrainingInterruptedError(cfg.run_dir)
+        records += final
+        tic = time.perf_counter()
+        folder = ResultsFolder(Path(cfg.run_dir) / "eval" / "snapshots")
+        try:
+            for path in intermediate_snapshots(Path(cfg.run_dir), cfg.train.steps):
+                snapshot = load_snapshot(path, expected_env_id=cfg.env, device=cfg.device)
+                snapshot_records, _ = evaluate_snapshot(
+                    snapshot, folder, plan.evaluation, progress=progress
+                )
+                records += snapshot_records
+        finally:
+            clock.evaluation += time.perf_counter() - tic
+    return records
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def paper_reference(task: str, methods: Sequence[str]) -> dict[tuple[str, str], dict[str, float]]:
+    """:data:`PAPER_TABLE_I_PUSHT` keyed like protocol results (empty values show as ``—``)."""
+    return {(task, m): dict(PAPER_TABLE_I_PUSHT.get(m, {})) for m in methods}
+
+
+def protocol_results(
+    records: Sequence[EpisodeRecord], top_k: int
+) -> dict[str, dict[tuple[str, str], ProtocolResult]]:
+    """Selection rule -> :func:`evaluate_protocol` results (headline rule first)."""
+    rules = [HEADLINE_RULE, *(r for r in SELECTION_RULES if r != HEADLINE_RULE)]
+    return {rule: evaluate_protocol(records, rule, k=top_k) for rule in rules}
+
+
+def best_checkpoint_records(
+    records: Sequence[EpisodeRecord], variant: str, training_seed: int
+) -> list[EpisodeRecord]:
+    """Episodes of the highest-scoring checkpoint of one run (for the trajectory figure)."""
+    of_run = [r for r in records if r.variant == variant and r.training_seed == training_seed]
+    (best,) = select_checkpoints(summarise_checkpoints(of_run), "max")
+    return sorted(
+        (r for r in of_run if r.checkpoint_id == best.checkpoint_id), key=lambda r: r.seed
+    )
+
+
+def render_report(
+    results_by_rule: Mapping[str, Mapping[tuple[str, str], ProtocolResult]],
+    methods: Sequence[str],
+    settings_lines: Sequence[str],
+) -> str:
+    """``table.md``: the headline table with the paper block, then the other rules, then notes."""
+    headline = results_by_rule[HEADLINE_RULE]
+    tasks = sorted({task for task, _ in headline})
+    present = set(methods)
+    pairs = [pair for pair in TABLE_PAIRS if set(pair) <= present]
+    paper = {key: value for task in tasks for key, value in paper_reference(task, methods).items()}
+    filled = any(PAPER_TABLE_I_PUSHT.get(m) for m in methods)
+    parts = [
+        "# Push-T: KAN Policy vs Diffusion Policy (paper Table I layout)",
+        "",
+        *settings_lines,
+        "",
+        f"## Headline: {HEADLINE_RULE} selection",
+        "",
+        render_table_markdown(headline, methods=methods, pairs=pairs, paper=paper),
+        "Paper columns: the KAN Policy paper's Table I (Push-T) values. "
+        + (
+            "Copied into recipes/compare.py (PAPER_TABLE_I_PUSHT)."
+            if filled
+            else "NOT FILLED IN ('—'): we do not have them; a maintainer can add them to "
+            "PAPER_TABLE_I_PUSHT in recipes/compare.py."
+        )
+        + " Compare with the paper on relative improvements only: absolute Cur and DSJ depend "
+        "on units and conventions the paper does not state.",
+    ]
+    for rule, results in results_by_rule.items():
+        if rule != HEADLINE_RULE:
+            parts += [
+                "",
+                f"## {rule} selection",
+                "",
+                render_table_markdown(results, methods=methods, pairs=pairs),
+            ]
+    parts += ["", "## Selected checkpoints (headline)", ""]
+    for (task, variant), result in sorted(headline.items()):
+        chosen = "; ".join(
+            f"seed {seed}: {', '.join(ids)}" for seed, ids in sorted(result.selected.items())
+        )
+        parts.append(f"- {task} {variant}: {chosen}")
+    return "\n".join(parts) + "\n"
+
+
+def protocol_json(
+    results_by_rule: Mapping[str, Mapping[tuple[str, str], ProtocolResult]],
+) -> dict:
+    """JSON-ready ``rule -> "task|variant" -> metric -> {mean, std, unit, per_seed, n_nan}``."""
+
+    def clean(value: float) -> float | None:
+        return None if math.isnan(value) else value
+
+    payload: dict = {}
+    for rule, results in results_by_rule.items():
+        payload[rule] = {}
+        for (task, variant), result in results.items():
+            payload[rule][f"{task}|{variant}"] = {
+                "selected": {str(s): list(ids) for s, ids in result.selected.items()},
+                "metrics": {
+                    name: {
+                        "mean": clean(stats.mean),
+                        "std": clean(stats.std),
+                        "unit": stats.unit,
+                        "per_seed": {str(s): clean(v) for s, v in stats.per_seed.items()},
+                        "n_nan": stats.n_nan,
+                    }
+                    for name, stats in result.metrics.items()
+                },
+            }
+    return payload
+
+
+def describe_demonstrations(cfg: DictConfig) -> str:
+    """What the runs were trained on, read back from the dataset they used."""
+    rows, metadata = make_demonstrations(cfg)
+    episodes = int(torch.unique(rows["episode"]).numel())
+    used = cfg.data.max_train_episodes or episodes
+    return (
+        f"{episodes} demonstrations ({rows.shape[0]} frames, source "
+        f"{metadata.get('source', 'unknown')!r}) of which the first {used} train every run"
+    )
+
+
+def describe_settings(
+    plan: ComparisonPlan, cfg: DictConfig, clock: WallClock, demonstrations: str
+) -> list[str]:
+    """Markdown lines stating data, budget, seeds, test protocol and wall time of the table."""
+    return [
+        f"- Task: {cfg.env}; data: {demonstrations}.",
+        f"- Budget: {cfg.train.steps} steps, batch {cfg.train.batch_size}, preset "
+        f"`{plan.preset}`, training seeds {', '.join(map(str, plan.seeds))}; "
+        f"{plan.snapshots} snapshots per run (every {cfg.train.eval_interval} steps, EMA "
+        f"weights), top-k k={plan.top_k}.",
+        f"- Test: {plan.evaluation.episodes} episodes per snapshot, seeds "
+        f"{plan.evaluation.start_seed}..{plan.evaluation.seeds[-1]}, cap "
+        f"{plan.evaluation.max_steps} steps (dt {get_task(cfg.env).control_dt:g} s), "
+        f"{cfg.policy.num_inference_steps} "
+        f"{cfg.policy.sampler.upper()} steps, sampling seed 0.",
+        f"- Wall time: {clock.total / 60:.1f} min (training and final evaluation "
+        f"{clock.training / 60:.1f} min, earlier snapshots {clock.evaluation / 60:.1f} min; "
+        f"{clock.sessions} session(s)) on {plan.device} "
+        f"({platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch threads: "
+        f"{torch.get_num_threads()}).",
+        f"- Overrides: {', '.join(plan.overrides) or 'none'}.",
+    ]
+
+
+def write_comparison(
+    records: Sequence[EpisodeRecord],
+    out: Path,
+    *,
+    methods: Sequence[str],
+    top_k: int,
+    settings_lines: Sequence[str] = (),
+    plot_episodes: int = 4,
+) -> str:
+    """Apply the protocol to all records and write the report files into ``out``.
+
+    Args:
+        records: Every episode of every evaluated snapshot of every run.
+        out: Output folder.
+        methods: Variant labels in table order (e.g. ``["DP-C", "KP-C", "DP-T", "KP-T"]``).
+        top_k: ``k`` of the headline selection.
+        settings_lines: Markdown lines describing data, budget, seeds and wall time.
+        plot_episodes: Episodes drawn per variant in ``trajectories.png``.
+
+    Returns:
+        The text of ``table.md``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    save_records_json(records, out / "results.json")
+    save_records_csv(records, out / "results.csv")
+    results_by_rule = protocol_results(records, top_k)
+    text = render_report(results_by_rule, methods, settings_lines)
+    (out / "table.md").write_text(text)
+    (out / "protocol.json").write_text(json.dumps(protocol_json(results_by_rule), indent=2))
+    first_seed = min(r.training_seed for r in records)
+    figure_methods = [m for m in methods if any(r.variant == m for r in records)]
+    write_trajectory_figure(
+        {
+            f"{m} (seed {first_seed}, best)": best_checkpoint_records(records, m, first_seed)
+            for m in figure_methods
+        },
+        out / "trajectories.png",
+        get_task(records[0].task),
+        plot_episodes,
+    )
+    write_protocol_bars(results_by_rule[HEADLINE_RULE], out / "metrics.png")
+    return text
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def available_variants() -> list[str]:
+    """Variants that have a training config (``kan_policy/agents/training/configs``)."""
+    return list(config_variants())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    parser = argparse.ArgumentParser(
+        prog="kan-policy compare",
+        description="Train and compare DP-C, KP-C, DP-T and KP-T on Push-T.",
+    )
+    parser.add_argument(
+        "--variants",
+        nargs="+",
+        choices=sorted(VARIANT_LABELS),
+        default=list(DEFAULT_VARIANTS),
+        help="recipes to train (default: all four)",
+    )
+    parser.add_argument(
+        "--seeds",
+        nargs="+",
+        type=non_negative_int,
+        default=[0, 1, 2],
+        help="training seeds (default: 0 1 2)",
+    )
+    parser.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="optimisation steps per run (default: the recipes' train.steps)",
+    )
+    parser.add_argument(
+        "--preset", choices=("cpu", "paper"), default="cpu", help="model size preset (default: cpu)"
+    )
+    parser.add_argument(
+        "--snapshots",
+        type=positive_int,
+        default=3,
+        help="snapshots evaluated per run, the last included (default: 3)",
+    )
+    parser.add_argument(
+        "--top-k",
+        type=positive_int,
+        default=5,
+        help="k of the headline top-k selection (default: 5)",
+    )
+    add_rollout_arguments(parser)
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("outputs/compare"),
+        help="output folder (default: outputs/compare)",
+    )
+    parser.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra Hydra override for every run (repeatable)",
+    )
+    add_runtime_arguments(parser)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Train, evaluate and report; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    set_threads(args.threads)
+    try:
+        plan = ComparisonPlan(
+            variants=tuple(args.variants),
+            seeds=tuple(args.seeds),
+            steps=args.steps,
+            preset=args.preset,
+            snapshots=args.snapshots,
+            top_k=args.top_k,
+            evaluation=EvaluationSettings(
+                start_seed=args.start_seed,
+                episodes=args.episodes,
+                num_envs=args.num_envs,
+                max_steps=args.max_steps,
+            ),
+            out=args.out,
+            device=args.device,
+            threads=args.threads,
+            overrides=tuple(args.override),
+        )
+        configs = {
+            (variant, seed): compose_run_config(plan, variant, seed)
+            for variant in plan.variants
+            for seed in plan.seeds
+        }
+        tasks = {cfg.env for cfg in configs.values()}
+        if len(tasks) != 1:
+            raise ValueError(f"the runs of a comparison must share one env, got {sorted(tasks)}")
+        plan = dataclasses.replace(plan, evaluation=plan.evaluation.resolved(get_task(tasks.pop())))
+    except (ValueError, HydraException, OmegaConfBaseException) as error:
+        parser.error(str(error))
+    if args.no_progress:
+        for cfg in configs.values():
+            cfg.train.progress_bar = False
+
+    clock_path = plan.out / WALL_TIME_FILE
+    try:
+        clock = WallClock.load(clock_path)
+    except ValueError as error:
+        parser.error(str(error))
+    clock.sessions += 1
+    try:
+        records = train_and_evaluate(plan, configs, clock=clock, progress=not args.no_progress)
+    except (KeyboardInterrupt, TrainingInterruptedError):
+        print(
+            f"\ninterrupted: finished work is kept under {plan.out}; rerun the same command to "
+            "resume",
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        clock.save(clock_path)
+    first = next(iter(configs.values()))
+    settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
+    methods = [VARIANT_LABELS[v] for v in plan.variants]
+    text = write_comparison(
+        records, plan.out, methods=methods, top_k=plan.top_k, settings_lines=settings_lines
+    )
+    print(text)
+    print(f"wrote {plan.out}/table.md, results.json, protocol.json, trajectories.png, metrics.png")
+    print(f"wall time: {clock.total:.0f} s over {clock.sessions} session(s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""Entry points of offline training: a variant's config (Hydra, validated) and the run itself.
+
+Every variant has one YAML file in ``configs/`` (shipped with the package); all share the
+schema of :mod:`~kan_policy.agents.training.config_schema`. ``recipes/<variant>_offline.py``
+use :func:`hydra_main`; ``kan-policy train`` and the comparison use :func:`compose_config`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import hydra
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from kan_policy.agents.training.config_schema import register_schema
+from kan_policy.agents.training.data_parallel import run_data_parallel
+from kan_policy.agents.training.offline_run import run
+
+#: The variants' config files, ``<variant>_offline.yaml``.
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+_CONFIG_SUFFIX = "_offline"
+
+
+def config_variants() -> tuple[str, ...]:
+    """The variants that have a config file, sorted."""
+    return tuple(sorted(p.stem.removesuffix(_CONFIG_SUFFIX) for p in CONFIG_DIR.glob("*.yaml")))
+
+
+def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The config of ``variant`` with Hydra ``key=value`` overrides (unknown keys are errors).
+
+    Raises:
+        ValueError: ``variant`` has no config file (the message lists those that do).
+    """
+    if variant not in config_variants():
+        raise ValueError(f"variant must be one of {list(config_variants())}, got {variant!r}")
+    register_schema()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=f"{variant}{_CONFIG_SUFFIX}", overrides=list(overrides))
+
+
+def train(cfg: DictConfig) -> dict | None:
+    """Run a config: in this process, or on ``cfg.processes`` data-parallel ranks it starts.
+
+    Returns:
+        The final summary (rank 0 of a run in this process), else None.
+    """
+    if cfg.processes > 1 and "WORLD_SIZE" not in os.environ:  # not already under torchrun
+        run_data_parallel(run, cfg, cfg.processes)
+        return None
+    return run(cfg)
+
+
+def hydra_main(config_name: str) -> Callable[[], None]:
+    """The ``main`` of a recipe whose config is ``configs/<config_name>.yaml``."""
+    register_schema()
+
+    @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name=config_name)
+    def main(cfg: DictConfig) -> None:
+        train(cfg)
+
+    return main
