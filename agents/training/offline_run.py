@@ -103,7 +103,7 @@ def run(cfg: DictConfig) -> dict | None:
     )
     ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
 
-    # EVALUATION during training (rank 0): success on the first test seeds, EMA weights.
+    # EVALUATION during training (rank 0): EMA weights on the validation seeds (it selects).
     task = get_task(cfg.env)
     start_seed = cfg.eval.start_seed if cfg.eval.start_seed is not None else task.test_start_seed
     max_steps = cfg.eval.max_steps if cfg.eval.max_steps is not None else task.max_episode_steps
@@ -113,7 +113,7 @@ def run(cfg: DictConfig) -> dict | None:
         records, _ = evaluate_policy(
             ema_policy,
             make_env,
-            start_seed=start_seed,
+            start_seed=cfg.eval.validation_start_seed,
             episodes=cfg.eval.during_training_episodes,
             num_envs=min(cfg.eval.num_envs, cfg.eval.during_training_episodes),
             max_steps=max_steps,
