@@ -16,6 +16,9 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
 from kan_policy.envs import default_task_id, registered_tasks
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 from kan_policy.envs.demo_collection import collect_demos
@@ -134,7 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _SUBCOMMANDS[args.command][2](args)
-    except ValueError as error:  # bad input: the message says what and which choices exist
+    # Bad input (a misspelled override, an unregistered env...): the message says what and
+    # which choices exist.
+    except (ValueError, HydraException, OmegaConfBaseException) as error:
         parser.error(str(error))
     return 2  # unreachable: parser.error exits
 
