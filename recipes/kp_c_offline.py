@@ -7,10 +7,10 @@ With no arguments: generates the Push-T scripted-expert demonstrations if missin
     torchrun --nproc_per_node=2 recipes/kp_c_offline.py      # data-parallel (gloo on CPU)
     python recipes/kp_c_offline.py processes=2               # the same, ranks started here
 
-Config: recipes/configs/kp_c_offline.yaml (schema: recipes/config_schema.py).
+Config: kan_policy/agents/training/configs/kp_c_offline.yaml (same as ``kan-policy train kp_c``).
 """
 
-from offline_entry import hydra_main
+from kan_policy.agents.training.hydra_entry import hydra_main
 
 main = hydra_main("kp_c_offline")
 

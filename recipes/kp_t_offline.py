@@ -6,10 +6,10 @@ With no arguments: generates the Push-T scripted-expert demonstrations if missin
     python recipes/kp_t_offline.py [env=KP/PushT-v0] [model.preset=paper] [train.steps=...]
     torchrun --nproc_per_node=2 recipes/kp_t_offline.py      # data-parallel (gloo on CPU)
 
-Config: recipes/configs/kp_t_offline.yaml (schema: recipes/config_schema.py).
+Config: kan_policy/agents/training/configs/kp_t_offline.yaml (same as ``kan-policy train kp_t``).
 """
 
-from offline_entry import hydra_main
+from kan_policy.agents.training.hydra_entry import hydra_main
 
 main = hydra_main("kp_t_offline")
 

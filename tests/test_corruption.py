@@ -142,9 +142,8 @@ def test_unreadable_newest_manifest_is_an_error_not_a_fallback(run_copy):
     assert older.name in str(error.value)
 
 
-def test_recipe_resume_point_refuses_a_corrupt_newest_checkpoint(run_copy, monkeypatch):
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "recipes"))
-    from offline_recipe import _resume_point
+def test_recipe_resume_point_refuses_a_corrupt_newest_checkpoint(run_copy):
+    from kan_policy.agents.training.offline_run import _resume_point
 
     _, newest = _checkpoints(run_copy)
     _truncate(_largest_tensor(newest / "components"))
@@ -252,15 +251,14 @@ def test_damaged_dataset_is_refused_naming_file_and_key(dataset, damage):
 
 
 def test_dataset_written_with_nan_values_is_refused_on_load(tmp_path):
-    from test_recipes import OBS_DIM
-
-    from kan_policy.envs.demo_dataset import COLUMNS, CorruptDatasetError, read_dataset
+    from kan_policy.envs.demo_dataset import CorruptDatasetError, DatasetLayout, read_dataset
     from kan_policy.envs.demo_dataset import write_dataset as write
+    from kan_policy.envs.task_registry import get_task
 
     n = 4
+    layout = DatasetLayout.of_task(get_task("KP/PushTKeypoints-v0"))
     columns = {
-        key: np.zeros((n, *((OBS_DIM,) if shape == "obs" else shape)), dtype=dtype)
-        for key, (dtype, shape) in COLUMNS.items()
+        key: np.zeros((n, *shape), dtype=dtype) for key, (dtype, shape) in layout.columns().items()
     }
     columns["step"] = np.arange(n)
     columns["next.done"][-1] = True

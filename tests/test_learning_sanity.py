@@ -13,9 +13,9 @@ import torch
 from torch import nn
 
 import kan_policy.envs
-from kan_policy.agents.evaluation.metrics import PUSHT_METRIC_SETTINGS
 from kan_policy.agents.evaluation.rollout import evaluate_policy
 from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
+from kan_policy.envs.task_registry import get_task
 
 ENV_ID = "KP/PushT-v0"  # 5-D state observation: agent (x, y), block (x, y, angle)
 DEMO_SEED = 0  # reset seed of the first demonstration of a collection with seed 0
@@ -86,9 +86,8 @@ def test_replaying_the_demonstration_through_the_runner_reproduces_it(demonstrat
         start_seed=DEMO_SEED,
         episodes=1,
         num_envs=1,
-        max_steps=300,
-        dt=0.1,
-        settings=PUSHT_METRIC_SETTINGS,
+        max_steps=get_task(ENV_ID).max_episode_steps,
+        task=get_task(ENV_ID),
         progress=False,
     )
     steps = min(len(record.positions), len(recorded_path))

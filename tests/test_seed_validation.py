@@ -18,16 +18,13 @@ import torch
 from omegaconf import OmegaConf
 
 import kan_policy.envs  # noqa: F401  (registers the ids)
+from kan_policy.agents.evaluation.snapshot_evaluation import EvaluationSettings
+from kan_policy.agents.training.config_schema import OfflineConfig, validate
 from kan_policy.envs.demo_collection import collect_demos
 from kan_policy.envs.seeding import SEED_LIMIT
 from kan_policy.envs.torchrl_env import make_env
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
-
-
-@pytest.fixture
-def recipes_path(monkeypatch):
-    monkeypatch.syspath_prepend(str(RECIPES))
 
 
 def _run_recipe(script, *args, cwd):
@@ -70,9 +67,7 @@ def test_collect_demos_cli_reports_a_large_seed_in_one_line(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-def _config(recipes_path, **overrides):
-    from config_schema import OfflineConfig
-
+def _config(**overrides):
     cfg = OmegaConf.structured(OfflineConfig)
     for key, value in overrides.items():
         OmegaConf.update(cfg, key, value)
@@ -88,27 +83,21 @@ def _config(recipes_path, **overrides):
         ("device", "gpu", r"device='gpu' is not a torch device"),
     ],
 )
-def test_config_validation_refuses_bad_seeds_and_devices(recipes_path, key, value, message):
-    from config_schema import validate
-
+def test_config_validation_refuses_bad_seeds_and_devices(key, value, message):
     if key == "device" and value.startswith("cuda") and torch.cuda.device_count() > 7:
         pytest.skip("this machine has that device")
-    validate(_config(recipes_path))  # the defaults are valid
+    validate(_config())  # the defaults are valid
     with pytest.raises(ValueError, match=message):
-        validate(_config(recipes_path, **{key: value}))
+        validate(_config(**{key: value}))
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
-def test_cuda_device_without_cuda_is_a_config_error(recipes_path):
-    from config_schema import validate
-
+def test_cuda_device_without_cuda_is_a_config_error():
     with pytest.raises(ValueError, match=r"device='cuda', but this machine has no such device"):
-        validate(_config(recipes_path, device="cuda"))
+        validate(_config(device="cuda"))
 
 
-def test_evaluation_settings_refuse_seeds_past_the_range(recipes_path):
-    from snapshot_evaluation import EvaluationSettings
-
+def test_evaluation_settings_refuse_seeds_past_the_range():
     EvaluationSettings(start_seed=SEED_LIMIT - 50, episodes=50)
     with pytest.raises(ValueError, match="start_seed"):
         EvaluationSettings(start_seed=SEED_LIMIT - 49, episodes=50)

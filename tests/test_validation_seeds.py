@@ -1,31 +1,29 @@
 """What selects runs on the validation seeds; the test seeds only report."""
 
 import pytest
-from hydra import compose, initialize_config_dir
-from test_recipes import RECIPES, TINY_MODEL_OVERRIDES, _write_synthetic_pusht_dataset
+from test_recipes import TINY_MODEL_OVERRIDES, _write_synthetic_pusht_dataset
+
+from kan_policy.agents.training import config_schema, offline_run
+from kan_policy.agents.training.hydra_entry import compose_config
+from kan_policy.envs import get_task
 
 
 @pytest.fixture
-def recipe(monkeypatch):
-    """``offline_recipe`` and ``config_schema``, imported in this process."""
-    monkeypatch.syspath_prepend(str(RECIPES))
-    import config_schema
-    import offline_recipe
-
-    return offline_recipe, config_schema
+def recipe():
+    """The training run and the config schema (library modules)."""
+    return offline_run, config_schema
 
 
 def _config(config_schema, *overrides):
-    config_schema.register_schema()
-    with initialize_config_dir(config_dir=str(RECIPES / "configs"), version_base="1.3"):
-        return compose(config_name="kp_c_offline", overrides=list(overrides))
+    return compose_config("kp_c", overrides)
 
 
 def test_validation_seeds_default_apart_from_the_test_seeds(recipe):
     _, config_schema = recipe
     cfg = _config(config_schema)
-    assert cfg.eval.start_seed == 100000 and cfg.eval.validation_start_seed == 200000
     config_schema.validate(cfg)
+    assert cfg.eval.start_seed is None  # the task's test seeds
+    assert get_task(cfg.env).test_start_seed == 100000 and cfg.eval.validation_start_seed == 200000
 
 
 def test_validation_seeds_overlapping_the_test_seeds_are_refused(recipe):

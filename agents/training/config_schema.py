@@ -15,6 +15,7 @@ from hydra.core.config_store import ConfigStore
 
 from kan_policy.envs.demo_collection import check_collection_seed
 from kan_policy.envs.seeding import check_seed_range
+from kan_policy.envs.task_registry import default_task_id, get_task
 
 
 @dataclass
@@ -89,9 +90,10 @@ class EvalConfig:
     choice of checkpoints or settings when tuning) runs on the held-out validation seeds.
     """
 
-    episodes: int = 50
-    start_seed: int = 100000  # Diffusion Policy's Push-T test seeds 100000..100049
-    max_steps: int = 300
+    # None: the task's (its test seeds start_seed .. start_seed + episodes - 1, its episode cap).
+    episodes: int | None = None
+    start_seed: int | None = None
+    max_steps: int | None = None
     num_envs: int = 25  # envs stepped together (one batched forward per chunk)
     during_training_episodes: int = 10
     validation_start_seed: int = 200000  # held-out validation seeds 200000.. (never test seeds)
@@ -108,7 +110,7 @@ class LoggerConfig:
 class OfflineConfig:
     """Top level of every offline recipe."""
 
-    env: str = "KP/PushTKeypoints-v0"
+    env: str = ""  # a registered task id; "": the registry's default task
     seed: int = 0
     device: str = "cpu"
     threads: int = 0  # torch intra-op threads per process; 0: torch's default (cores / processes)
@@ -138,18 +140,24 @@ def check_batch_split(batch_size: int, ranks: int, ranks_name: str) -> None:
 
 
 def validate(cfg: Any) -> None:
-    """Semantic checks Hydra's type checks cannot express.
+    """Semantic checks Hydra's type checks cannot express; an empty ``env`` becomes the default.
 
     Raises:
-        ValueError: Naming the offending key and the expected value.
+        ValueError: Naming the offending key and the expected value (for ``env``: the registered
+            tasks).
     """
+    if not cfg.env:
+        cfg.env = default_task_id()
+    get_task(cfg.env)
+    optional_positive = {"eval.episodes": cfg.eval.episodes, "eval.max_steps": cfg.eval.max_steps}
+    for key, value in optional_positive.items():
+        if value is not None and value < 1:
+            raise ValueError(f"{key} must be >= 1 or null (the task's), got {value}")
     positive = {
         "train.steps": cfg.train.steps,
         "train.batch_size": cfg.train.batch_size,
         "train.log_interval": cfg.train.log_interval,
         "train.checkpoint_interval": cfg.train.checkpoint_interval,
-        "eval.episodes": cfg.eval.episodes,
-        "eval.max_steps": cfg.eval.max_steps,
         "eval.num_envs": cfg.eval.num_envs,
         "data.episodes": cfg.data.episodes,
         "data.workers": cfg.data.workers,
@@ -178,13 +186,16 @@ def validate(cfg: Any) -> None:
         raise ValueError(
             f"logger.backend must be 'csv', 'tensorboard' or '', got {cfg.logger.backend!r}"
         )
-    check_seed_range(cfg.eval.start_seed, cfg.eval.episodes, name="eval.start_seed")
+    task = get_task(cfg.env)
+    test_start = task.test_start_seed if cfg.eval.start_seed is None else cfg.eval.start_seed
+    test_episodes = cfg.eval.episodes or task.test_episodes
+    check_seed_range(test_start, test_episodes, name="eval.start_seed")
     check_seed_range(
         cfg.eval.validation_start_seed,
         cfg.eval.during_training_episodes,
         name="eval.validation_start_seed",
     )
-    test = range(cfg.eval.start_seed, cfg.eval.start_seed + cfg.eval.episodes)
+    test = range(test_start, test_start + test_episodes)
     validation_start = cfg.eval.validation_start_seed
     validation = range(validation_start, validation_start + cfg.eval.during_training_episodes)
     if validation and test and validation.start < test.stop and test.start < validation.stop:
