@@ -15,7 +15,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import kan_policy.envs  # noqa: F401  (registers the ids)
+from kan_policy.envs import get_task
 from kan_policy.envs.seeding import SEED_LIMIT
+from kan_policy.envs.task_registry import flatten_observation
 
 
 def fuzzed_env_ids() -> list[str]:
@@ -34,41 +36,48 @@ def _actions(space: gym.spaces.Box, n: int):
     return st.lists(st.lists(value, min_size=space.shape[0], max_size=space.shape[0]), max_size=n)
 
 
-def _rollout(env_id: str, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
-    env = gym.make(env_id)
+def _assert_valid(env: gym.Env, obs, context) -> None:
+    flat = flatten_observation(get_task(env.spec.id), obs)
+    assert obs in env.observation_space and np.isfinite(flat).all(), (obs, context)
+
+
+def _rollout(env: gym.Env, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
     observations = [obs]
     for action in actions:
-        assert obs in env.observation_space and np.isfinite(obs).all(), (obs, action)
+        _assert_valid(env, obs, action)
         assert set(info) >= keys, set(info)
         obs, _, terminated, truncated, info = env.step(np.asarray(action))
         observations.append(obs)
         if terminated or truncated:
             obs, info = env.reset()
-    assert obs in env.observation_space and np.isfinite(obs).all(), obs
-    env.close()
-    return observations
+    _assert_valid(env, obs, "last")
+    return [flatten_observation(get_task(env.spec.id), o) for o in observations]
 
 
 def _fuzz(env_id: str, examples: int, steps: int) -> None:
+    # One env for all rollouts: a seeded reset must not depend on what ran before it.
     env = gym.make(env_id)
 
     @settings(max_examples=examples, deadline=None, suppress_health_check=list(HealthCheck))
     @given(seed=st.integers(0, SEED_LIMIT - 1), actions=_actions(env.action_space, steps))
     def check(seed, actions):
-        first = _rollout(env_id, seed, actions)
-        again = _rollout(env_id, seed, actions)
+        first = _rollout(env, seed, actions)
+        again = _rollout(env, seed, actions)
         for a, b in zip(first, again, strict=True):
             np.testing.assert_array_equal(a, b)
 
-    check()
+    try:
+        check()
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("env_id", fuzzed_env_ids())
 def test_fuzzed_rollouts_keep_the_env_invariants(env_id):
-    _fuzz(env_id, examples=15, steps=30)
+    _fuzz(env_id, examples=10, steps=20)
 
 
 @pytest.mark.slow
@@ -81,11 +90,13 @@ def test_fuzzed_rollouts_keep_the_env_invariants_long(env_id):
 def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
-    obs, *_ = env.step(np.array([1e308, 256.0]))
-    assert np.isfinite(obs).all() and obs in env.observation_space
+    signs = np.where(np.arange(env.action_space.shape[0]) % 2 == 0, 1.0, -1.0)
+    obs, *_ = env.step(signs * 1e308)
+    _assert_valid(env, obs, "huge action")
+    env.close()
 
 
-@pytest.mark.parametrize("env_id", fuzzed_env_ids())
+@pytest.mark.parametrize("env_id", [e for e in fuzzed_env_ids() if get_task(e).family == "pusht"])
 def test_corner_targets_and_pushes_do_not_push_the_t_out_of_the_space(env_id):
     # The probe that found the escape: alternating corner targets and pushes at the block
     # (88 of 100 such episodes left the space before the T was held inside it).

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import EzPickle
 
+from kan_policy.envs.array_checks import finite_vector
 from kan_policy.envs.pusht.keypoints import farthest_point_keypoints
 from kan_policy.envs.pusht.rendering import render_pusht_frame
 from kan_policy.envs.pusht.task import (
@@ -413,7 +414,7 @@ class PushTEnv(gym.Env, EzPickle):
         if unknown:
             raise ValueError(f"options: unknown keys {sorted(unknown)}; expected 'reset_to_state'")
         if "reset_to_state" in options:
-            state = _as_finite_vector(options["reset_to_state"], STATE_DIM, "reset_to_state")
+            state = finite_vector(options["reset_to_state"], STATE_DIM, "reset_to_state")
         else:
             legacy_seed = seed if seed is not None else int(self.np_random.integers(0, 25536))
             rs = np.random.RandomState(seed=legacy_seed)
@@ -451,7 +452,7 @@ class PushTEnv(gym.Env, EzPickle):
             raise ResetNeeded("PushTEnv.step called before reset(); call reset() first")
         if self._terminated:
             raise ResetNeeded("PushTEnv.step called after the episode terminated; call reset()")
-        target = _as_finite_vector(action, 2, "action")
+        target = finite_vector(action, 2, "action")
         self._latest_action = target
         self._n_contact_points = 0
         self._simulate(target)
@@ -544,7 +545,7 @@ class PushTEnv(gym.Env, EzPickle):
         Args:
             state: ``(10,)`` array as returned by `get_state`.
         """
-        state = _as_finite_vector(state, SIM_STATE_DIM, "state")
+        state = finite_vector(state, SIM_STATE_DIM, "state")
         self._build_space()
         agent, block = self._agent, self._block
         agent.position = (state[0], state[1])
@@ -555,17 +556,3 @@ class PushTEnv(gym.Env, EzPickle):
         block.velocity = (state[7], state[8])
         block.angular_velocity = state[9]
         self._terminated = False
-
-
-def _as_finite_vector(value: Any, size: int, name: str) -> np.ndarray:
-    """Converts ``value`` to a finite float64 vector of shape ``(size,)`` or raises ValueError."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        msg = f"{name} must be a numeric array of shape ({size},), got {value!r}"
-        raise ValueError(msg) from err
-    if array.shape != (size,):
-        raise ValueError(f"{name} must have shape ({size},), got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite (no NaN/inf), got {array}")
-    return array

@@ -1,0 +1,384 @@
+"""robomimic's single-arm tasks on robosuite as Gymnasium envs (low-dim observations)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Iterator
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.error import ResetNeeded
+from gymnasium.utils import EzPickle
+
+from kan_policy.envs.array_checks import finite_vector
+from kan_policy.envs.robomimic.task import (
+    ACTION_DIM,
+    CONTROL_FREQ,
+    OBJECT_KEY,
+    OBS_KEYS,
+    ROBOT,
+    ROBOT_KEYS,
+    TASKS,
+    RobomimicTask,
+)
+from kan_policy.envs.seeding import check_seed_range
+
+#: robosuite's observation key holding robomimic's ``object`` entry.
+ROBOSUITE_OBJECT_KEY = "object-state"
+_ROBOSUITE_LOGGER = "robosuite_logs"
+# Printed by `import robosuite`: optional packages this suite does not use, and the optional
+# private macro file (shared/docs/environments.md §5: harmless).
+_IMPORT_NOTICES = (
+    "Could not import robosuite_models",
+    "Could not load the mink-based",
+    "No private macro file found",
+    "It is recommended to use a private macro file",
+    "To setup, run:",
+)
+
+
+def robosuite_kwargs(env_name: str, *, offscreen: bool = False) -> dict[str, Any]:
+    """The ``robosuite.make`` keyword arguments of a task (robomimic's ``env_kwargs``).
+
+    Panda, the BASIC composite controller (OSC_POSE, delta input, GRIP gripper), 20 Hz, sparse
+    reward, object observations, no camera observations, ``hard_reset=False`` and
+    ``ignore_done=True`` (the wrapper ends episodes).
+
+    Args:
+        env_name: A robosuite env name of :data:`~kan_policy.envs.robomimic.task.TASKS`.
+        offscreen: Create the offscreen renderer (for ``render()``).
+    """
+    _task(env_name)
+    controller = import_robosuite().load_composite_controller_config(controller="BASIC")
+    # The single arm's parts only (robosuite warns about each configured part a robot lacks).
+    controller["body_parts"] = {"right": controller["body_parts"]["right"]}
+    return {
+        "env_name": env_name,
+        "robots": [ROBOT],
+        "controller_configs": controller,
+        "control_freq": CONTROL_FREQ,
+        "reward_shaping": False,
+        "use_object_obs": True,
+        "use_camera_obs": False,
+        "has_renderer": False,
+        "has_offscreen_renderer": offscreen,
+        "ignore_done": True,
+        "hard_reset": False,
+    }
+
+
+def make_robosuite_env(**kwargs: Any) -> Any:
+    """``robosuite.make(**kwargs)`` without robosuite's import-time and per-env log notices."""
+    robosuite = import_robosuite()
+    return robosuite.make(**kwargs)
+
+
+def import_robosuite() -> Any:
+    """``import robosuite`` (headless EGL rendering unless ``MUJOCO_GL`` is set), quietly."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    logger = logging.getLogger(_ROBOSUITE_LOGGER)
+    if not any(isinstance(f, _DropNotices) for f in logger.filters):
+        logger.addFilter(_DropNotices())
+    import robosuite
+
+    logger.setLevel(logging.WARNING)  # robosuite sets INFO: a line per controller loaded
+    return robosuite
+
+
+class _DropNotices(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith(_IMPORT_NOTICES)
+
+
+def restore_state(robosuite_env: Any, state: np.ndarray) -> dict[str, np.ndarray]:
+    """Sets a flattened MuJoCo state of a freshly reset robosuite env, as if reset had drawn it.
+
+    robosuite's reset loads the controllers after placing the arm and before opening the
+    gripper: the OSC keeps the arm's joints of that moment as its nullspace target and the
+    gripper's state in its first mass matrix. The controllers are reloaded the same way here
+    (gripper joints at the model's ``qpos0`` while loading), so an episode replayed from its
+    recorded initial state repeats exactly. A mid-episode state restores the simulation, not
+    the controllers' history (the nullspace target, the gripper's ramped command).
+
+    Args:
+        robosuite_env: A robosuite env of the state's model, just reset.
+        state: ``(1 + nq + nv,)`` ``[time, qpos, qvel]``.
+
+    Returns:
+        robosuite's observation dict of the restored state.
+    """
+    sim = robosuite_env.sim
+    sim.set_state_from_flattened(state)
+    for robot in robosuite_env.robots:
+        grippers = [
+            i
+            for arm in robot.arms
+            if robot.has_gripper[arm]
+            for i in robot._ref_gripper_joint_pos_indexes[arm]
+        ]
+        opened = sim.data.qpos[grippers].copy()
+        sim.data.qpos[grippers] = sim.model.qpos0[grippers]
+        sim.forward()
+        robot._load_controller()
+        sim.data.qpos[grippers] = opened
+        robot.composite_controller.update_state()
+        robot.composite_controller.reset()
+    sim.forward()
+    return sensed_observations(robosuite_env)
+
+
+def sensed_observations(robosuite_env: Any) -> dict[str, np.ndarray]:
+    """The robosuite observation dict of the current simulation state.
+
+    robosuite's relative sensors (e.g. ``Can_to_robot0_eef_pos``) read the other sensors'
+    values of the previous update from a cache, which a reset empties (robosuite's reset returns
+    zeros there); a second update makes every entry describe the current state.
+    """
+    robosuite_env._get_observations(force_update=True)
+    return robosuite_env._get_observations(force_update=True)
+
+
+@contextlib.contextmanager
+def _global_numpy_seed(seed: int) -> Iterator[None]:
+    """Seeds NumPy's global RNG for the block and restores its state afterwards.
+
+    robosuite 1.5 draws object placements and the arm's initial-joint noise from the global
+    ``np.random``; seeding it around ``reset`` makes resets deterministic without leaking.
+    """
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)
+
+
+class RobomimicEnv(gym.Env, EzPickle):
+    r"""robomimic's Lift, Can and Square on robosuite 1.5 with low-dim observations.
+
+    ## Description
+    A Panda arm with its parallel gripper on a table (robosuite 1.5.1, MuJoCo 3.3.7-3.9),
+    as in robomimic's datasets and Diffusion Policy's low-dim robomimic experiments. `env_name`
+    picks the task: `"Lift"` (`KP/Lift-v0`: lift the cube above the table), `"PickPlaceCan"`
+    (`KP/Can-v0`: put the can into its bin quadrant) or `"NutAssemblySquare"` (`KP/Square-v0`:
+    put the square nut onto its peg). Control at 20 Hz (0.05 s per `step`, 25 physics substeps of
+    2 ms) through robosuite's BASIC composite controller: OSC_POSE for the arm (kp 150, critical
+    damping, input relative to the current end-effector pose, in the robot base frame, which is
+    parallel to the world frame) and the GRIP gripper controller. No camera observations are
+    computed; the offscreen renderer exists only with `render_mode="rgb_array"`.
+
+    ## Action Space
+    `Box(-1.0, 1.0, (7,), float32)`. Values outside the box are clipped to it; NaN/inf or a shape
+    other than (7,) raises `ValueError`.
+
+    | Num | Action                                   | Min | Max | Type (Unit) |
+    |-----|------------------------------------------|-----|-----|-------------|
+    | 0-2 | end-effector position change x, y, z     | -1  | 1   | 1 = 0.05 m |
+    | 3-5 | end-effector rotation change (axis-angle) | -1  | 1   | 1 = 0.5 rad |
+    | 6   | gripper                                  | -1  | 1   | +1 closes, -1 opens |
+
+    ## Observation Space
+    `Dict` of robomimic's low-dim keys, each a float64 `Box(-inf, inf)`; the suite flattens it in
+    this order (Diffusion Policy's `obs_keys`): 19-D for Lift, 23-D for Can and Square.
+
+    | Key                 | Lift | Can | Square | Unit          |
+    |---------------------|------|-----|--------|---------------|
+    | object              | 10   | 14  | 14     | m, quaternion |
+    | robot0_eef_pos      | 3    | 3   | 3      | m             |
+    | robot0_eef_quat     | 4    | 4   | 4      | quaternion    |
+    | robot0_gripper_qpos | 2    | 2   | 2      | m             |
+
+    `object` is robosuite's `object-state`: for Lift the cube position (3), quaternion (4) and
+    gripper-to-cube vector (3); for Can and Square the object position (3), quaternion (4),
+    and its position (3) and quaternion (4) in the end-effector frame. `robot0_eef_pos` is the
+    grip site in the world frame, `robot0_eef_quat` its orientation (x, y, z, w), and
+    `robot0_gripper_qpos` the two finger joints.
+
+    ## Rewards
+    robosuite's sparse reward: 1.0 after a step that ends in success, else 0.0.
+
+    ## Success Criteria
+    robosuite's `_check_success()` after the step: Lift, the cube's bottom more than 4 cm above
+    the table; Can, the can inside its bin quadrant; Square, the nut around its peg.
+    `info["is_success"]`.
+
+    ## Info
+    `is_success` (np.bool_), `eef_pos` ((3,) float64, m: the end-effector position, for the
+    trajectory metrics), `sim_state` ((D,) float64: the flattened MuJoCo state
+    ``[time, qpos, qvel]``; D = 32 Lift, 71 Can, 45 Square), after `reset` and every `step`.
+
+    ## Starting State
+    robosuite's reset draw: the object(s) placed by the task's placement sampler and the arm at
+    its home joint configuration plus Gaussian noise (std 0.02 rad). robosuite draws both from
+    NumPy's global RNG, so `reset(seed=s)` runs robosuite's reset with the global RNG seeded
+    with `s` and restores the global RNG afterwards: the same seed gives the same initial state
+    and, under the same actions, the same trajectory, whatever ran before. `reset()` without a
+    seed draws one from `self.np_random`. `options={"state": sim_state}` first resets (with
+    `seed`, if given), then sets that flattened MuJoCo state (an `info["sim_state"]` of the same
+    task). Seeds outside ``[0, 2**32)`` raise `ValueError`. The MJCF model is built once per env
+    (`hard_reset=False`).
+
+    ## Episode End
+    ### Termination
+    On success if `terminate_on_success` (the default); never otherwise. Stepping after
+    termination or before the first reset raises `gymnasium.error.ResetNeeded`.
+    ### Truncation
+    Never by the env; `gym.make` adds `TimeLimit(400)` (Diffusion Policy's `max_steps`).
+
+    ## Arguments
+    | Parameter            | Type        | Default     | Description |
+    |----------------------|-------------|-------------|-------------|
+    | env_name             | str         | "Lift"      | robosuite env (see Description) |
+    | render_mode          | str or None | None        | None or "rgb_array" |
+    | render_size          | int         | 256         | side of the square rendered image (px) |
+    | camera               | str         | "agentview" | camera that `render()` draws |
+    | terminate_on_success | bool        | True        | end the episode at the first success |
+
+    `robosuite_env` is the wrapped robosuite env (privileged access for experts and replay).
+
+    ```python
+    import gymnasium as gym
+    env = gym.make("kan_policy.envs:KP/Can-v0", render_mode="rgb_array")
+    ```
+
+    ## Version History
+    * v0: initial version (robosuite 1.5.1, BASIC composite controller, robomimic's low-dim keys).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
+
+    def __init__(
+        self,
+        env_name: str = "Lift",
+        render_mode: str | None = None,
+        render_size: int = 256,
+        camera: str = "agentview",
+        terminate_on_success: bool = True,
+    ) -> None:
+        EzPickle.__init__(self, env_name, render_mode, render_size, camera, terminate_on_success)
+        self.task: RobomimicTask = _task(env_name)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 1:
+            raise ValueError(f"render_size must be a positive int, got {render_size!r}")
+        if not isinstance(terminate_on_success, bool):
+            raise TypeError(
+                f"terminate_on_success must be a bool, got {type(terminate_on_success).__name__}"
+            )
+        self.render_mode = render_mode
+        self.render_size = render_size
+        self.camera = camera
+        self.terminate_on_success = terminate_on_success
+
+        dims = {OBJECT_KEY: self.task.object_dim, **dict(zip(ROBOT_KEYS, (3, 4, 2)))}
+        self.observation_space = spaces.Dict(
+            {k: spaces.Box(-np.inf, np.inf, (dims[k],), np.float64) for k in OBS_KEYS}
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+
+        self.robosuite_env = make_robosuite_env(
+            **robosuite_kwargs(env_name, offscreen=render_mode is not None)
+        )
+        if camera not in self.robosuite_env.sim.model.camera_names:
+            names = list(self.robosuite_env.sim.model.camera_names)
+            self.robosuite_env.close()
+            raise ValueError(f"camera must be one of {names}, got {camera!r}")
+        self._needs_reset = True
+
+    # --- Gymnasium API ----------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Starts an episode (see the class docstring, Starting State).
+
+        Args:
+            seed: Reset seed in ``[0, 2**32)`` (else ValueError); also seeds `self.np_random`.
+            options: Optional ``{"state": (D,) flattened MuJoCo state}``.
+
+        Returns:
+            ``(observation, info)``.
+        """
+        if seed is not None:
+            check_seed_range(seed, name="reset seed")
+        options = {} if options is None else options
+        unknown = set(options) - {"state"}
+        if unknown:
+            raise ValueError(f"options: unknown keys {sorted(unknown)}; expected 'state'")
+        state = None
+        if "state" in options:
+            state = finite_vector(options["state"], self.task.sim_state_dim, "options['state']")
+        super().reset(seed=seed)
+        draw = seed if seed is not None else int(self.np_random.integers(0, 2**32))
+        with _global_numpy_seed(draw):
+            self.robosuite_env.reset()
+        if state is not None:
+            raw = restore_state(self.robosuite_env, state)
+        else:
+            raw = sensed_observations(self.robosuite_env)
+        self._needs_reset = False
+        return self._observation(raw), self._info(raw)
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Runs one 0.05 s control step (25 physics substeps).
+
+        Args:
+            action: ``(7,)`` normalised OSC_POSE delta and gripper command (clipped to [-1, 1]).
+
+        Returns:
+            ``(observation, reward, terminated, truncated=False, info)``.
+        """
+        if self._needs_reset:
+            raise ResetNeeded("RobomimicEnv.step called before reset() or after termination")
+        command = np.clip(finite_vector(action, ACTION_DIM, "action"), -1.0, 1.0)
+        raw, reward, _, _ = self.robosuite_env.step(command)
+        info = self._info(raw)
+        terminated = bool(info["is_success"]) and self.terminate_on_success
+        self._needs_reset = terminated
+        return self._observation(raw), float(reward), terminated, False, info
+
+    def render(self) -> np.ndarray | None:
+        """Renders `camera` at ``render_size`` px.
+
+        Returns:
+            ``(render_size, render_size, 3)`` uint8 RGB image, or None if `render_mode` is None.
+        """
+        if self.render_mode is None:
+            gym.logger.warn("RobomimicEnv.render called with render_mode=None; nothing is rendered")
+            return None
+        size = self.render_size
+        image = self.robosuite_env.sim.render(width=size, height=size, camera_name=self.camera)
+        return np.ascontiguousarray(image[::-1])  # OpenGL rows start at the bottom
+
+    def close(self) -> None:
+        """Frees the simulation and its renderer."""
+        env = self.__dict__.pop("robosuite_env", None)
+        if env is not None:
+            env.close()
+
+    # --- observation / info -----------------------------------------------------------------
+    def _observation(self, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        obs = {OBJECT_KEY: np.array(raw[ROBOSUITE_OBJECT_KEY], dtype=np.float64)}
+        obs.update({k: np.array(raw[k], dtype=np.float64) for k in ROBOT_KEYS})
+        return obs
+
+    def _info(self, raw: dict[str, np.ndarray]) -> dict[str, Any]:
+        return {
+            "is_success": np.bool_(self.robosuite_env._check_success()),
+            "eef_pos": np.array(raw["robot0_eef_pos"], dtype=np.float64),
+            "sim_state": self.robosuite_env.sim.get_state().flatten(),
+        }
+
+
+def _task(env_name: str) -> RobomimicTask:
+    if env_name not in TASKS:
+        raise ValueError(f"env_name must be one of {sorted(TASKS)}, got {env_name!r}")
+    return TASKS[env_name]

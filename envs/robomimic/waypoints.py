@@ -1,0 +1,136 @@
+"""Waypoint tracking for scripted arm experts: minimum-jerk segments, tolerance waits, OSC actions.
+
+An expert is a list of :class:`Phase` s. Each phase moves a reference pose from where the
+previous phase's reference ended to the phase's target pose along a minimum-jerk profile
+(position) and a slerp with the same profile (orientation), then holds the target until the
+end effector is within the phase's tolerance (or a wait limit passes). Targets are computed
+from privileged simulator state each step (so a nudged object is followed) unless the phase
+freezes its target when it starts. The action drives robosuite's OSC_POSE delta controller
+towards the reference one step ahead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+#: OSC_POSE delta scaling of robosuite's BASIC controller: one unit of action (m, rad).
+POSITION_SCALE, ROTATION_SCALE = 0.05, 0.5
+CONTROL_DT = 0.05  # s
+POSITION_GAIN = 1.5  # fraction of the remaining error commanded per step (the OSC lags)
+ROTATION_GAIN = 1.0
+MAX_WAIT = 2.0  # s: a tolerance wait gives up after this and the next phase starts
+OPEN, CLOSE = -1.0, 1.0
+
+#: ``target(env) -> (position (3,) m, orientation)``: a phase's goal end-effector pose.
+PoseTarget = Callable[[Any], tuple[np.ndarray, Rotation]]
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One segment of a scripted motion.
+
+    Attributes:
+        name: What the phase does (for debugging and docs).
+        target: The goal end-effector pose, from the env.
+        duration: Length of the minimum-jerk segment (s).
+        gripper: Gripper command during the phase (-1 opens, +1 closes).
+        tolerance: End-effector distance to the target (m) to wait for before the next phase;
+            None: go on when the segment ends.
+        freeze: Compute the target once when the phase starts (e.g. lifting an object that
+            moves with the gripper).
+    """
+
+    name: str
+    target: PoseTarget
+    duration: float
+    gripper: float
+    tolerance: float | None = None
+    freeze: bool = False
+
+
+def minimum_jerk(tau: float) -> float:
+    """Minimum-jerk progress ``10 t^3 - 15 t^4 + 6 t^5`` of normalised time ``tau`` in [0, 1]."""
+    t = min(max(tau, 0.0), 1.0)
+    return t**3 * (10.0 - 15.0 * t + 6.0 * t * t)
+
+
+def yaw_rotation(yaw: float) -> Rotation:
+    """A rotation by ``yaw`` rad about the world z axis."""
+    return Rotation.from_euler("z", yaw)
+
+
+def nearest_symmetric_yaw(yaw: float, reference: float, period: float) -> float:
+    """The angle ``yaw + k * period`` closest to ``reference`` (rad)."""
+    return yaw + period * np.round((reference - yaw) / period)
+
+
+def quat_xyzw(quaternion: np.ndarray) -> Rotation:
+    """A rotation from an (x, y, z, w) quaternion (robosuite's observation convention)."""
+    return Rotation.from_quat(np.asarray(quaternion, dtype=np.float64))
+
+
+class WaypointTracker:
+    """Runs a sequence of phases and turns the reference pose into OSC_POSE delta actions."""
+
+    def __init__(self, phases: Sequence[Phase]) -> None:
+        if not phases:
+            raise ValueError("a waypoint plan needs at least one phase")
+        self.phases = tuple(phases)
+        self.index = 0
+        self._step = 0
+        self._start: tuple[np.ndarray, Rotation] | None = None
+        self._frozen: tuple[np.ndarray, Rotation] | None = None
+
+    @property
+    def phase(self) -> Phase:
+        """The running phase (the last one once all have run)."""
+        return self.phases[self.index]
+
+    def act(self, eef_pos: np.ndarray, eef_rot: Rotation, env: Any) -> np.ndarray:
+        """The action ``(7,)`` for this step; advances the phases.
+
+        Args:
+            eef_pos: End-effector position (3,) m, world frame.
+            eef_rot: End-effector orientation.
+            env: The env the targets read.
+        """
+        if self._start is None:
+            self._start = (np.asarray(eef_pos, dtype=np.float64), eef_rot)
+        target = self._target(env)
+        phase = self.phase
+        elapsed = self._step * CONTROL_DT
+        if elapsed >= phase.duration and self.index < len(self.phases) - 1:
+            error = float(np.linalg.norm(target[0] - eef_pos))
+            waited = elapsed - phase.duration
+            if phase.tolerance is None or error <= phase.tolerance or waited >= MAX_WAIT:
+                self._start, self._frozen, self._step = target, None, 0
+                self.index += 1
+                target, phase = self._target(env), self.phase
+        ref_pos, ref_rot = self._reference(target, (self._step + 1) * CONTROL_DT)
+        self._step += 1
+        position = POSITION_GAIN * (ref_pos - eef_pos) / POSITION_SCALE
+        rotation = ROTATION_GAIN * (ref_rot * eef_rot.inv()).as_rotvec() / ROTATION_SCALE
+        action = np.concatenate([position, rotation, [phase.gripper]])
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _target(self, env: Any) -> tuple[np.ndarray, Rotation]:
+        if self.phase.freeze:
+            if self._frozen is None:
+                self._frozen = self.phase.target(env)
+            return self._frozen
+        return self.phase.target(env)
+
+    def _reference(
+        self, target: tuple[np.ndarray, Rotation], elapsed: float
+    ) -> tuple[np.ndarray, Rotation]:
+        assert self._start is not None
+        progress = minimum_jerk(elapsed / max(self.phase.duration, CONTROL_DT))
+        start_pos, start_rot = self._start
+        position = start_pos + progress * (target[0] - start_pos)
+        rotations = Rotation.concatenate([start_rot, target[1]])
+        return position, Slerp([0.0, 1.0], rotations)(progress)

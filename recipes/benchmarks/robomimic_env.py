@@ -1,0 +1,108 @@
+"""robomimic env speed and scripted-expert success, on one CPU core.
+
+``python recipes/benchmarks/robomimic_env.py [--envs KP/Lift-v0 KP/Can-v0] [--steps 300]
+[--episodes 50] [--start-seed 100000]`` prints, per task:
+
+* step rate of raw robosuite (``robosuite.make`` with the env's own kwargs) and of
+  ``gym.make(env_id)`` (the wrapper plus Gymnasium's default wrappers) under the same uniform
+  random actions, measured in alternating rounds in one process (so machine load hits both
+  alike), and the wrapper's overhead per step;
+* the task's scripted expert on ``--episodes`` reset seeds from ``--start-seed`` (the test
+  seeds by default; the experts were tuned on other seeds): success rate, mean episode length
+  in steps and wall time per episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import kan_policy.envs  # noqa: F401  (registers KP/*)
+from kan_policy.envs import get_task
+from kan_policy.envs.robomimic.env import make_robosuite_env, robosuite_kwargs
+from kan_policy.envs.task_registry import resolve
+
+ROUNDS = 3
+
+
+def step_rates(env_id: str, n_steps: int, seed: int = 0) -> dict[str, float]:
+    """Steps per second of raw robosuite and of the Gymnasium env (best of the rounds)."""
+    env = gym.make(env_id, max_episode_steps=None, disable_env_checker=True)
+    raw = make_robosuite_env(**robosuite_kwargs(env.unwrapped.task.env_name))
+    actions = np.random.default_rng(seed).uniform(-1, 1, size=(n_steps, 7)).astype(np.float32)
+    rates: dict[str, list[float]] = {"raw": [], "wrapped": []}
+    for _ in range(ROUNDS):
+        raw.reset()
+        start = time.perf_counter()
+        for action in actions:
+            raw.step(action)
+        rates["raw"].append(n_steps / (time.perf_counter() - start))
+        env.reset(seed=seed)
+        start = time.perf_counter()
+        for action in actions:
+            env.step(action)
+        rates["wrapped"].append(n_steps / (time.perf_counter() - start))
+    env.close()
+    raw.close()
+    best = {name: max(values) for name, values in rates.items()}
+    best["overhead_percent"] = 100.0 * (best["raw"] / best["wrapped"] - 1.0)
+    return best
+
+
+def expert_success(env_id: str, episodes: int, start_seed: int) -> dict[str, float]:
+    """Success rate, mean length and wall time per episode of the task's scripted expert."""
+    task = get_task(env_id)
+    expert = resolve(task.demos.expert)
+    env = gym.make(env_id, disable_env_checker=True)
+    successes, lengths = 0, []
+    start = time.perf_counter()
+    for seed in range(start_seed, start_seed + episodes):
+        obs, _ = env.reset(seed=seed)
+        policy = expert(seed)
+        policy.reset(env)
+        terminated = truncated = False
+        steps = 0
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, _ = env.step(policy.act(obs, env))
+            steps += 1
+        successes += bool(terminated)
+        lengths.append(steps)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return {
+        "success_percent": 100.0 * successes / episodes,
+        "mean_length": float(np.mean(lengths)),
+        "s_per_episode": elapsed / episodes,
+    }
+
+
+def main() -> None:
+    """Runs the measurements and prints one line per task and measurement."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", nargs="+", default=["KP/Lift-v0", "KP/Can-v0"])
+    parser.add_argument("--steps", type=int, default=300, help="steps per step-rate round")
+    parser.add_argument("--episodes", type=int, default=50, help="expert episodes (0: skip)")
+    parser.add_argument("--start-seed", type=int, default=100000)
+    args = parser.parse_args()
+    print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, load {os.getloadavg()}")
+    for env_id in args.envs:
+        rates = step_rates(env_id, args.steps)
+        print(
+            f"{env_id}: raw robosuite {rates['raw']:.1f} steps/s, env {rates['wrapped']:.1f} "
+            f"steps/s, wrapper overhead {rates['overhead_percent']:+.1f} %"
+        )
+        if args.episodes:
+            result = expert_success(env_id, args.episodes, args.start_seed)
+            print(
+                f"{env_id}: expert {result['success_percent']:.0f} % of {args.episodes} "
+                f"(seeds {args.start_seed}+), mean length {result['mean_length']:.1f} steps, "
+                f"{result['s_per_episode']:.2f} s/episode"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,253 @@
+"""robomimic envs on robosuite: spec (docstring), API checks, determinism, bad input, experts."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+from gymnasium.utils.env_checker import check_env
+from torchrl.envs.utils import check_env_specs
+
+from kan_policy.envs import get_task, make_env
+from kan_policy.envs.robomimic.env import RobomimicEnv
+from kan_policy.envs.robomimic.task import TASKS
+from kan_policy.envs.task_registry import flatten_observation, resolve
+
+ENV_IDS = [t.env_id for t in TASKS.values()]
+#: Diffusion Policy's low-dim obs_dim per task.
+DP_OBS_DIMS = {"KP/Lift-v0": 19, "KP/Can-v0": 23, "KP/Square-v0": 23}
+
+
+@pytest.fixture(scope="module")
+def lift():
+    env = gym.make("KP/Lift-v0")
+    yield env
+    env.close()
+
+
+def _flat(env, obs):
+    return flatten_observation(get_task(env.spec.id), obs)
+
+
+def _rollout(env, actions, **reset_kwargs):
+    obs, info = env.reset(**reset_kwargs)
+    observations, states = [_flat(env, obs)], [info["sim_state"]]
+    for action in actions:
+        obs, _, _, _, info = env.step(action)
+        observations.append(_flat(env, obs))
+        states.append(info["sim_state"])
+    return np.stack(observations), np.stack(states)
+
+
+# --- the registry entries -------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_dims_and_key_order_are_diffusion_policys(env_id):
+    task = get_task(env_id)
+    assert task.obs_dim == DP_OBS_DIMS[env_id] and task.action_dim == 7
+    names = [f.name for f in task.observation]
+    assert names == ["object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
+    assert (task.max_episode_steps, task.control_dt, task.length_unit) == (400, 0.05, "m")
+
+
+def test_importing_the_suite_does_not_import_robosuite():
+    code = "import sys, kan_policy.envs; print('robosuite' in sys.modules, 'mujoco' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env(env_id):
+    env = gym.make(env_id, disable_env_checker=True)
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_torchrl_check_env_specs():
+    env = make_env("KP/Can-v0", seed=0, n_obs_steps=2)
+    try:
+        check_env_specs(env)
+        rollout = env.rollout(3)
+        assert rollout["observation"].shape == (3, 23)
+        assert rollout["next", "eef_pos"].shape == (3, 3)
+    finally:
+        env.close()
+
+
+# --- the docstring is the spec --------------------------------------------------------------------
+def _section(title: str, end: str) -> str:
+    doc = RobomimicEnv.__doc__
+    start = doc.index(title)
+    return doc[start : doc.index(end, start)]
+
+
+def _rows(section: str) -> list[list[str]]:
+    lines = [line.strip() for line in section.splitlines() if line.strip().startswith("|")]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+
+
+def test_observation_table_matches_spaces_and_layouts():
+    rows = _rows(_section("## Observation Space", "## Rewards"))
+    columns = ["Lift", "PickPlaceCan", "NutAssemblySquare"]
+    for column, env_name in enumerate(columns, start=1):
+        task = get_task(TASKS[env_name].env_id)
+        env = gym.make(task.env_id, disable_env_checker=True)
+        space = env.observation_space
+        env.close()
+        assert [r[0] for r in rows] == list(space) == [f.name for f in task.observation]
+        for row, field in zip(rows, task.observation):
+            assert int(row[column]) == space[field.name].shape[0] == field.dim
+            assert row[-1].split(",")[0] in field.unit
+        assert sum(int(r[column]) for r in rows) == DP_OBS_DIMS[task.env_id]
+    info = _section("## Info", "## Starting State")
+    for env_name, word in zip(columns, ("Lift", "Can", "Square")):
+        dim = TASKS[env_name].sim_state_dim
+        assert f"{dim} {word}" in info
+        assert get_task(TASKS[env_name].env_id).info_field("sim_state").shape == (dim,)
+
+
+def test_action_table_matches_the_space_and_layout():
+    rows = _rows(_section("## Action Space", "## Observation Space"))
+    sizes = []
+    for row in rows:
+        first, _, last = row[0].partition("-")
+        sizes.append(int(last or first) - int(first) + 1)
+        assert (float(row[2]), float(row[3])) == (-1.0, 1.0)
+    layout = get_task("KP/Lift-v0").action
+    assert sizes == [f.dim for f in layout] and sum(sizes) == 7
+    assert "`Box(-1.0, 1.0, (7,), float32)`" in RobomimicEnv.__doc__
+
+
+def test_arguments_table_matches_the_signature():
+    rows = _rows(_section("## Arguments", "## Version History"))
+    params = inspect.signature(RobomimicEnv.__init__).parameters
+    documented = {r[0]: r[2] for r in rows}
+    assert set(documented) == set(params) - {"self"}
+    for name, default in documented.items():
+        assert default == repr(params[name].default).replace("'", '"')
+
+
+def test_spaces_are_the_documented_ones(lift):
+    assert lift.action_space == gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+    assert all(b.dtype == np.float64 for b in lift.observation_space.values())
+    assert lift.spec.max_episode_steps == 400
+
+
+# --- determinism and state restore ----------------------------------------------------------------
+def test_same_seed_same_trajectory_whatever_ran_before(lift):
+    actions = np.random.default_rng(0).uniform(-1, 1, (15, 7))
+    first = _rollout(lift, actions, seed=7)
+    _rollout(lift, actions[:5], seed=8)
+    again = _rollout(lift, actions, seed=7)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    other = _rollout(lift, actions[:1], seed=8)
+    assert not np.array_equal(other[0][0], first[0][0])
+
+
+def test_reset_leaves_the_global_numpy_rng_alone(lift):
+    np.random.seed(123)
+    expected = np.random.random()
+    np.random.seed(123)
+    lift.reset(seed=5)
+    lift.reset()
+    assert np.random.random() == expected
+
+
+def test_a_recorded_initial_state_replays_exactly():
+    env = gym.make("KP/Can-v0")
+    try:
+        actions = np.random.default_rng(1).uniform(-1, 1, (15, 7))
+        observations, states = _rollout(env, actions, seed=11)
+        _rollout(env, actions[:3], seed=12)
+        replayed = _rollout(env, actions, options={"state": states[0]})
+        np.testing.assert_array_equal(replayed[0], observations)
+        np.testing.assert_array_equal(replayed[1], states)
+    finally:
+        env.close()
+
+
+# --- bad input ------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [(np.zeros(6), r"shape \(7,\)"), (np.full(7, np.nan), "finite"), ("left", "numeric")],
+)
+def test_bad_actions_are_refused(lift, action, message):
+    lift.reset(seed=0)
+    with pytest.raises(ValueError, match=message):
+        lift.step(action)
+
+
+def test_huge_actions_are_clipped_to_the_box(lift):
+    huge = np.array([1e308, -1e308, 5.0, -7.0, 1e9, -1e9, 3.0])
+    clipped = _rollout(lift, [huge] * 3, seed=2)
+    boxed = _rollout(lift, [np.clip(huge, -1, 1)] * 3, seed=2)
+    np.testing.assert_array_equal(clipped[0], boxed[0])
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [({"state": np.zeros(5)}, r"options\['state'\] must have shape \(32,\)"), ({"x": 1}, "'x'")],
+)
+def test_bad_reset_options_are_refused(lift, options, message):
+    with pytest.raises(ValueError, match=message):
+        lift.reset(options=options)
+
+
+def test_bad_constructor_arguments_are_refused():
+    with pytest.raises(ValueError, match="PickPlaceCan"):
+        RobomimicEnv(env_name="Stack")
+    with pytest.raises(ValueError, match="render_mode"):
+        RobomimicEnv(render_mode="human")
+
+
+def test_step_before_reset_and_after_termination_raise():
+    env = RobomimicEnv()
+    try:
+        with pytest.raises(ResetNeeded):
+            env.step(np.zeros(7))
+    finally:
+        env.close()
+
+
+# --- rendering ------------------------------------------------------------------------------------
+def test_rgb_array_render_shows_the_scene():
+    env = gym.make("KP/Lift-v0", render_mode="rgb_array", render_size=48)
+    try:
+        env.reset(seed=0)
+        frame = env.render()
+        assert frame.shape == (48, 48, 3) and frame.dtype == np.uint8 and frame.std() > 5
+    finally:
+        env.close()
+
+
+# --- the scripted experts -------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "env_id",
+    ["KP/Lift-v0", pytest.param("KP/Can-v0", marks=pytest.mark.slow)],  # Can: ~15 s
+)
+def test_expert_solves_one_episode_and_is_deterministic(env_id):
+    env = gym.make(env_id)
+    expert = resolve(get_task(env_id).demos.expert)
+    try:
+        runs = []
+        for _ in range(2):
+            obs, _ = env.reset(seed=3)
+            policy = expert(3)
+            policy.reset(env)
+            actions, terminated, truncated = [], False, False
+            while not (terminated or truncated):
+                actions.append(policy.act(obs, env))
+                obs, _, terminated, truncated, info = env.step(actions[-1])
+            runs.append(np.stack(actions))
+        assert terminated and info["is_success"]
+        np.testing.assert_array_equal(runs[0], runs[1])
+        assert np.abs(runs[0]).max() <= 1.0
+    finally:
+        env.close()
