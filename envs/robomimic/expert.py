@@ -66,9 +66,7 @@ class _ScriptedExpert:
     def reset(self, env: gym.Env) -> None:
         """Plans the episode from the env's state just after reset."""
         robosuite_env = env.unwrapped.robosuite_env
-        site = robosuite_env.robots[0].eef_site_id["right"]
-        start = Rotation.from_matrix(robosuite_env.sim.data.site_xmat[site].reshape(3, 3))
-        self._tracker = WaypointTracker(self.plan(robosuite_env, start))
+        self._tracker = WaypointTracker(self.plan(robosuite_env, _eef_pose(robosuite_env)[1]))
 
     def act(self, obs: dict[str, np.ndarray], env: gym.Env) -> np.ndarray:
         """The action ``(7,)`` for ``obs`` (the env's dict observation)."""
@@ -162,3 +160,9 @@ class CanExpert(_ScriptedExpert):
             Phase("release", in_bin, self._duration(0.3), OPEN),
             Phase("withdraw", withdrawn, self._duration(0.8), OPEN),
         ]
+
+
+def _eef_pose(robosuite_env: Any) -> tuple[np.ndarray, Rotation]:
+    site = robosuite_env.robots[0].eef_site_id["right"]
+    data = robosuite_env.sim.data
+    return np.array(data.site_xpos[site]), Rotation.from_matrix(data.site_xmat[site].reshape(3, 3))

@@ -1,0 +1,189 @@
+"""robomimic HDF5: import of schema-exact files (v0.1 and robosuite-1.5 era), export, replay."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from kan_policy.agents import cli
+from kan_policy.envs import get_task
+from kan_policy.envs.dataset_catalog import dataset_name
+from kan_policy.envs.demo_dataset import read_dataset
+from kan_policy.envs.robomimic.env import make_robosuite_env, restore_state
+from kan_policy.envs.robomimic.hdf5_io import export_robomimic_hdf5, import_robomimic_hdf5
+
+LIFT = get_task("KP/Lift-v0")
+# robomimic v0.1 (robosuite 1.2): one-part controller config, no env_version.
+V01_ENV_ARGS = {
+    "env_name": "Lift",
+    "type": 1,
+    "env_kwargs": {
+        "has_renderer": False,
+        "has_offscreen_renderer": True,
+        "ignore_done": True,
+        "use_object_obs": True,
+        "use_camera_obs": True,
+        "control_freq": 20,
+        "controller_configs": {"type": "OSC_POSE", "input_max": 1, "control_delta": True},
+        "robots": ["Panda"],
+        "camera_names": ["agentview", "robot0_eye_in_hand"],
+        "reward_shaping": False,
+    },
+}
+# robosuite 1.5 era: the BASIC composite controller and env_version.
+V15_ENV_ARGS = {
+    "env_name": "Lift",
+    "env_version": "1.5.1",
+    "type": 1,
+    "env_kwargs": {
+        "robots": ["Panda"],
+        "controller_configs": {"type": "BASIC", "body_parts": {"right": {"type": "OSC_POSE"}}},
+        "control_freq": 20,
+        "use_object_obs": True,
+        "use_camera_obs": False,
+        "ignore_done": True,
+    },
+}
+
+
+def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=()):
+    rng = np.random.default_rng(0)
+    dims = {f.name: f.dim for f in LIFT.observation}
+    obs_keys = list(dims) if obs_keys is None else obs_keys
+    with h5py.File(path, "w") as file:
+        data = file.create_group("data")
+        data.attrs["total"] = sum(lengths)
+        data.attrs["env_args"] = json.dumps(env_args)
+        for i, n in enumerate(lengths):
+            demo = data.create_group(f"demo_{i}")
+            demo.attrs["num_samples"] = n
+            demo.attrs["model_file"] = "<mujoco/>"
+            arrays = {
+                "actions": rng.uniform(-1, 1, (n, 7)),
+                "states": rng.normal(size=(n, 32)),
+                "rewards": np.eye(n)[-1],
+                "dones": np.eye(n)[-1].astype(np.int64),
+            }
+            for key in obs_keys:
+                shape = (n, 84, 84, 3) if key.endswith("image") else (n, dims[key])
+                arrays[f"obs/{key}"] = rng.normal(size=shape)
+                arrays[f"next_obs/{key}"] = rng.normal(size=shape)
+            for key, value in arrays.items():
+                if key not in drop:
+                    demo.create_dataset(key, data=value)
+        mask = file.create_group("mask")
+        mask.create_dataset("train", data=[b"demo_0"])
+        mask.create_dataset("valid", data=[b"demo_1"])
+    return path
+
+
+@pytest.mark.parametrize("env_args", [V01_ENV_ARGS, V15_ENV_ARGS], ids=["v0.1", "robosuite-1.5"])
+def test_schema_exact_files_import(tmp_path, env_args):
+    keys = [f.name for f in LIFT.observation] + ["agentview_image"]  # images are ignored
+    path = _write_file(tmp_path / "lift.hdf5", env_args, obs_keys=keys)
+    dest = import_robomimic_hdf5(path, root=tmp_path / "data")
+    assert dest.name == dataset_name("KP/Lift-v0", "robomimic")
+    rows, metadata = read_dataset(dest)
+    assert metadata["episode_lengths"] == [4, 3] and metadata["masks"]["valid"] == ["demo_1"]
+    with h5py.File(path) as file:
+        demo = file["data/demo_1"]
+        expected = np.concatenate([demo[f"obs/{f.name}"][()] for f in LIFT.observation], 1)
+        np.testing.assert_allclose(rows["observation"][4:].numpy(), expected, rtol=1e-6)
+        np.testing.assert_array_equal(rows["state"][4:].numpy(), demo["states"][()])
+        eef = demo["next_obs/robot0_eef_pos"][()]
+        np.testing.assert_allclose(rows["next", "eef_pos"][4:].numpy(), eef)
+    assert rows["next", "is_success"].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
+    assert rows["next", "terminated"][:, 0].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"obs_keys": ["agentview_image", "robot0_eye_in_hand_image"]}, "lacks 'object'"),
+        ({"drop": ("rewards",)}, "lacks 'rewards'"),
+        ({"env_args": {**V15_ENV_ARGS, "env_name": "Stack"}}, "'Stack' is not one of"),
+        ({"env_args": {**V15_ENV_ARGS, "type": 2}}, "not robosuite"),
+        ({"env_id": "KP/Can-v0"}, r"not KP/Can-v0"),
+    ],
+)
+def test_bad_files_are_refused_naming_the_key(tmp_path, change, message):
+    env_id = change.pop("env_id", None)
+    path = _write_file(tmp_path / "bad.hdf5", change.pop("env_args", V15_ENV_ARGS), **change)
+    with pytest.raises(ValueError, match=message):
+        import_robomimic_hdf5(path, env_id=env_id, root=tmp_path / "data")
+    assert not (tmp_path / "data").exists()
+
+
+@pytest.fixture(scope="module")
+def lift_demos(tmp_path_factory):
+    """One Lift expert episode collected with ``kan-policy collect`` (the CLI path)."""
+    root = tmp_path_factory.mktemp("data")
+    argv = ["collect", "--env", "KP/Lift-v0", "--episodes", "1", "--workers", "1"]
+    assert cli.main([*argv, "--out", str(root)]) == 0
+    return root / dataset_name("KP/Lift-v0")
+
+
+def test_collected_demos_have_the_flat_layout(lift_demos):
+    rows, metadata = read_dataset(lift_demos)
+    assert rows["observation"].shape[-1] == 19 and rows["state"].shape[-1] == 32
+    assert metadata["expert"] == "LiftExpert" and metadata["episodes_succeeded"] == 1
+    assert bool(rows["next", "is_success"][-1]) and bool(rows["next", "terminated"][-1])
+
+
+def test_export_writes_the_schema_and_imports_back(lift_demos, tmp_path):
+    out = export_robomimic_hdf5(lift_demos, tmp_path / "lift.hdf5")
+    rows, metadata = read_dataset(lift_demos)
+    n = metadata["n_steps"]
+    with h5py.File(out) as file:
+        data = file["data"]
+        assert data.attrs["total"] == n and json.loads(data.attrs["env_args"])["type"] == 1
+        demo = data["demo_0"]
+        assert demo.attrs["num_samples"] == n and "<mujoco" in demo.attrs["model_file"]
+        assert demo["actions"].shape == (n, 7) and demo["states"].shape == (n, 32)
+        assert demo["obs/object"].shape == (n, 10)
+        assert demo["next_obs/robot0_eef_quat"].shape == (n, 4)
+        assert demo["dones"][-1] == 1 and demo["rewards"][-1] == 1.0
+        assert [m.decode() for m in file["mask/train"][()]] == ["demo_0"]
+    back, _ = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "data"))
+    for key in ("observation", "action", "state", "next.observation", "next.is_success"):
+        original, imported = rows.flatten_keys(".")[key], back.flatten_keys(".")[key]
+        np.testing.assert_array_equal(original.numpy(), imported.numpy(), err_msg=key)
+    with pytest.raises(ValueError, match="exists"):
+        export_robomimic_hdf5(lift_demos, out)
+
+
+@pytest.mark.slow  # the Push-T expert: ~10 s
+def test_exporting_another_tasks_dataset_is_refused(tmp_path):
+    cli.main(["collect", "--env", "KP/PushT-v0", "--episodes", "1", "--workers", "1",
+              "--out", str(tmp_path)])  # fmt: skip
+    with pytest.raises(ValueError, match="not a robomimic task"):
+        export_robomimic_hdf5(tmp_path / dataset_name("KP/PushT-v0"), tmp_path / "x.hdf5")
+
+
+def replay_in_raw_robosuite(path) -> list[bool]:
+    """Robomimic's playback: a raw env from ``env_args``, ``model_file``, ``states[0]``, actions."""
+    with h5py.File(path) as file:
+        args = json.loads(file["data"].attrs["env_args"])
+        env = make_robosuite_env(env_name=args["env_name"], **args["env_kwargs"])
+        successes = []
+        for name in sorted(file["data"]):
+            demo = file["data"][name]
+            env.reset()
+            env.reset_from_xml_string(demo.attrs["model_file"])
+            env.sim.reset()
+            restore_state(env, demo["states"][0])
+            success = False
+            for action in demo["actions"][()]:
+                env.step(action)
+                success = success or bool(env._check_success())
+            successes.append(success)
+        env.close()
+    return successes
+
+
+def test_an_exported_demo_replays_to_success_in_raw_robosuite(lift_demos, tmp_path):
+    out = export_robomimic_hdf5(lift_demos, tmp_path / "lift.hdf5")
+    assert replay_in_raw_robosuite(out) == [True]
