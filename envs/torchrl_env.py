@@ -178,7 +178,10 @@ def _make_single_env(
     transforms = []
     if isinstance(gym_env.observation_space, gym.spaces.Dict):
         names = [f.name for f in task.observation]
-        transforms.append(CatTensors(in_keys=names, out_key="observation", del_keys=True))
+        # sort=False: CatTensors sorts its in_keys by default; the datasets use layout order.
+        transforms.append(
+            CatTensors(in_keys=names, out_key="observation", del_keys=True, sort=False)
+        )
     transforms += [
         DoubleToFloat(in_keys=["observation"]),
         InitTracker(),

@@ -182,3 +182,15 @@ def test_a_dataset_of_another_task_is_refused(point_mass, tmp_path):
     with pytest.raises(SystemExit):
         cli.main(["train", "kp_c", "env=KP/PushT-v0", f"data.root={tmp_path}", "data.episodes=1",
                   "data.generate=false", f"run_dir={tmp_path / 'run'}"])  # fmt: skip
+
+
+def test_torchrl_env_flattens_a_dict_observation_in_layout_order(point_mass):
+    # The layout lists "position" before "goal" (not sorted), as the datasets store it.
+    from kan_policy.envs import make_env
+    from kan_policy.envs.task_registry import flatten_observation
+
+    gym_obs, _ = gym.make(ENV_ID).reset(seed=7)
+    td = make_env(ENV_ID, seed=7).reset()
+    np.testing.assert_allclose(
+        td["observation"].numpy(), flatten_observation(point_mass, gym_obs), rtol=1e-6
+    )
