@@ -15,12 +15,19 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import kan_policy.envs  # noqa: F401  (registers the ids)
+from kan_policy.envs import get_task
 from kan_policy.envs.seeding import SEED_LIMIT
+from kan_policy.envs.task_registry import flatten_observation
 
 
 def fuzzed_env_ids() -> list[str]:
     """Every env id registered under the ``KP/`` namespace (the suite's task list)."""
     return sorted(env_id for env_id in gym.registry if env_id.startswith("KP/"))
+
+
+def _flat(env_id: str, obs) -> np.ndarray:
+    """The observation as the flat vector of its task's layout (a dict observation too)."""
+    return flatten_observation(get_task(env_id), obs)
 
 
 def _actions(space: gym.spaces.Box, n: int):
@@ -39,15 +46,15 @@ def _rollout(env_id: str, seed: int, actions: list[list[float]]) -> list[np.ndar
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
-    observations = [obs]
+    observations = [_flat(env_id, obs)]
     for action in actions:
-        assert obs in env.observation_space and np.isfinite(obs).all(), (obs, action)
+        assert obs in env.observation_space and np.isfinite(_flat(env_id, obs)).all(), (obs, action)
         assert set(info) >= keys, set(info)
         obs, _, terminated, truncated, info = env.step(np.asarray(action))
-        observations.append(obs)
+        observations.append(_flat(env_id, obs))
         if terminated or truncated:
             obs, info = env.reset()
-    assert obs in env.observation_space and np.isfinite(obs).all(), obs
+    assert obs in env.observation_space and np.isfinite(_flat(env_id, obs)).all(), obs
     env.close()
     return observations
 
@@ -81,11 +88,13 @@ def test_fuzzed_rollouts_keep_the_env_invariants_long(env_id):
 def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
-    obs, *_ = env.step(np.array([1e308, 256.0]))
-    assert np.isfinite(obs).all() and obs in env.observation_space
+    action = (env.action_space.low + env.action_space.high).astype(np.float64) / 2
+    action[0] = 1e308
+    obs, *_ = env.step(action)
+    assert np.isfinite(_flat(env_id, obs)).all() and obs in env.observation_space
 
 
-@pytest.mark.parametrize("env_id", fuzzed_env_ids())
+@pytest.mark.parametrize("env_id", [i for i in fuzzed_env_ids() if get_task(i).family == "pusht"])
 def test_corner_targets_and_pushes_do_not_push_the_t_out_of_the_space(env_id):
     # The probe that found the escape: alternating corner targets and pushes at the block
     # (88 of 100 such episodes left the space before the T was held inside it).

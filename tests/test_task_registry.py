@@ -9,7 +9,7 @@ import pytest
 from kan_policy.envs import get_task, registered_tasks
 from kan_policy.envs.dataset_catalog import dataset_name, parse_dataset_name
 from kan_policy.envs.demo_collection import collect_demos, expert_policy_spec
-from kan_policy.envs.task_registry import resolve
+from kan_policy.envs.task_registry import flatten_observation, resolve
 
 
 @pytest.mark.parametrize("env_id", registered_tasks())
@@ -18,7 +18,7 @@ def test_entry_matches_its_env(env_id):
     env = gym.make(env_id, disable_env_checker=True)
     try:
         obs, info = env.reset(seed=task.test_start_seed)
-        assert np.asarray(obs).shape == (task.obs_dim,)
+        assert flatten_observation(task, obs).shape == (task.obs_dim,)
         assert env.action_space.shape == (task.action_dim,)
         assert env.spec.max_episode_steps == task.max_episode_steps
         _, _, _, _, info = env.step(env.action_space.sample())

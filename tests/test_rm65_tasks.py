@@ -1,0 +1,203 @@
+"""The RM65 tasks: Gymnasium/TorchRL conformance, the docstring spec, success rules, experts."""
+
+import inspect
+import os
+import re
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+from gymnasium.utils.env_checker import check_env
+from torchrl.envs.utils import check_env_specs
+
+from kan_policy.agents import cli
+from kan_policy.envs import get_task, make_env, registered_tasks
+from kan_policy.envs.dataset_catalog import dataset_name
+from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
+from kan_policy.envs.demo_dataset import read_dataset
+from kan_policy.envs.task_registry import flatten_observation, resolve
+
+RM65_IDS = [i for i in registered_tasks() if get_task(i).family == "rm65"]
+
+
+def _env_class(env_id):
+    return resolve(get_task(env_id).entry_point)
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_gymnasium_check_env(env_id):
+    env = gym.make(env_id, disable_env_checker=True).unwrapped
+    check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_torchrl_check_env_specs(env_id):
+    check_env_specs(make_env(env_id, seed=0, n_obs_steps=2))
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_reset_is_deterministic_per_seed(env_id):
+    task, env = get_task(env_id), gym.make(env_id)
+    first = flatten_observation(task, env.reset(seed=11)[0])
+    np.testing.assert_array_equal(first, flatten_observation(task, env.reset(seed=11)[0]))
+    assert not np.array_equal(first, flatten_observation(task, env.reset(seed=12)[0]))
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_bad_actions_are_refused_and_huge_ones_clipped(env_id):
+    env = gym.make(env_id)
+    with pytest.raises(ResetNeeded):
+        env.unwrapped.step(np.zeros(7))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        env.step(np.zeros(6))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([0, 0, np.nan, 0, 0, 0, 0]))
+    _, _, _, _, info = env.step(np.full(7, 1e300))
+    assert info["action_clipped"]
+    _, _, _, _, info = env.step(np.zeros(7))
+    assert not info["action_clipped"]
+
+
+# --- the docstring is the spec ---------------------------------------------------------------
+def _section(doc, title):
+    start = doc.index(title)
+    end = doc.find("\n    ## ", start + len(title))
+    return doc[start : end if end > 0 else None]
+
+
+def _rows(section):
+    lines = [line.strip() for line in section.splitlines() if line.strip().startswith("|")]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
+    task, cls = get_task(env_id), _env_class(env_id)
+    doc, env = cls.__doc__, gym.make(env_id).unwrapped
+    low, high, count = [], [], 0
+    for num, _, lo, hi, _unit in _rows(_section(doc, "## Action Space")):
+        first, _, last = num.partition("-")
+        n = int(last or first) - int(first) + 1
+        assert int(first) == count
+        count, low, high = count + n, low + [float(lo)] * n, high + [float(hi)] * n
+    assert (count,) == env.action_space.shape
+    np.testing.assert_allclose(low, env.action_space.low, rtol=1e-6)
+    np.testing.assert_allclose(high, env.action_space.high, rtol=1e-6)
+    observation = _section(doc, "## Observation Space")
+    rows = [(key, int(shape), unit) for key, shape, unit, _ in _rows(observation)]
+    assert rows == [(f.name, f.dim, f.unit) for f in task.observation]
+    assert {k for k, _, _ in rows} == set(env.observation_space.spaces)
+    for key, dim, _ in rows:
+        assert env.observation_space[key].shape == (dim,)
+    assert f"{task.obs_dim} entries" in observation
+    assert f"`TimeLimit({task.max_episode_steps})`" in doc
+    assert f"at {round(1 / task.control_dt)} Hz" in doc
+    for field in task.info_fields:
+        assert f"`{field.key}`" in _section(doc, "## Info"), field.key
+    documented = {r[0]: r[2] for r in _rows(_section(doc, "## Arguments"))}
+    params = inspect.signature(cls.__init__).parameters
+    assert set(documented) == set(params) - {"self"}
+    for name, default in documented.items():
+        assert default == repr(params[name].default).replace("'", '"')
+    for title in ("Description", "Rewards", "Success Criteria", "Starting State", "Episode End"):
+        assert f"## {title}" in doc
+    assert re.search(r"## Version History\n\s+\* v0", doc)
+
+
+# --- experts and collection ----------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_expert_solves_two_episodes(env_id):
+    spec = expert_policy_spec(env_id)
+    env = gym.make(env_id, disable_env_checker=True)
+    for seed in (5, 6):
+        success, columns = run_episode(env, spec.factory(seed), seed)
+        assert success, (env_id, seed)
+        assert np.all(np.isfinite(columns["action"]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_expert_success_rate_on_held_out_seeds(env_id):
+    spec = expert_policy_spec(env_id)
+    env = gym.make(env_id, disable_env_checker=True)
+    seeds = range(200000, 200030)
+    successes = sum(run_episode(env, spec.factory(s), s)[0] for s in seeds)
+    assert successes >= 0.9 * len(seeds)
+
+
+def test_collect_command_writes_an_rm65_dataset(tmp_path):
+    env_id = RM65_IDS[0]
+    args = ["collect", "--env", env_id, "--episodes", "2", "--workers", "1", "--out", str(tmp_path)]
+    assert cli.main(args) == 0
+    rows, metadata = read_dataset(tmp_path / dataset_name(env_id))
+    task = get_task(env_id)
+    assert rows["observation"].shape[-1] == task.obs_dim
+    assert rows["action"].shape[-1] == 7 and rows["state"].shape[-1] == task.state_dim
+    assert metadata["episodes_succeeded"] == 2
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_scene_and_wrist_cameras_render_headless(env_id):
+    code = (
+        "import gymnasium as gym, kan_policy.envs\n"
+        "for camera in ('scene', 'wrist'):\n"
+        f"    env = gym.make({env_id!r}, render_mode='rgb_array', render_camera=camera,\n"
+        "                   render_width=64, render_height=48)\n"
+        "    env.reset(seed=0)\n"
+        "    frame = env.render()\n"
+        "    assert frame.shape == (48, 64, 3) and frame.dtype.name == 'uint8', frame.shape\n"
+        "    assert frame.std() > 1.0\n"
+        "    env.close()\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    if "EGL" in result.stderr and result.returncode != 0 and "AssertionError" not in result.stderr:
+        pytest.skip(f"no EGL here: {result.stderr.splitlines()[-1]}")
+    assert result.returncode == 0, result.stderr
+
+
+# --- task rules ----------------------------------------------------------------------------------
+def _put_cup(env, xy, quat=(1.0, 0.0, 0.0, 0.0)):
+    from kan_policy.envs.rm65.push_cup import CUP_HALF_HEIGHT
+
+    arm = env.unwrapped
+    qadr = arm.model.jnt_qposadr[arm.model.joint("cup_free").id]
+    arm.data.qpos[qadr : qadr + 7] = [*xy, CUP_HALF_HEIGHT + 0.001, *quat]
+    arm.data.qvel[:] = 0.0
+
+
+@pytest.mark.parametrize(
+    ("offset", "succeeds"), [((0.0, 0.0), True), ((0.03, -0.03), True), ((0.04, 0.0), False)]
+)
+def test_push_cup_succeeds_only_with_the_whole_footprint_inside(offset, succeeds):
+    # Target half size 0.07 m, cup radius 0.035 m: the centre may be up to 0.035 m off per axis.
+    env = gym.make("KP/RM65PushCup-v0")
+    obs, _ = env.reset(seed=0)
+    _put_cup(env, obs["target_pos"] + offset)
+    _, reward, terminated, _, info = env.step(np.zeros(7))
+    assert bool(info["is_success"]) is succeeds and terminated is succeeds
+    assert reward == float(succeeds) and not info["failed"]
+
+
+def test_push_cup_fails_when_the_cup_tips_over_or_leaves_the_table():
+    env = gym.make("KP/RM65PushCup-v0")
+    env.reset(seed=0)
+    _put_cup(env, (0.3, 0.2), quat=(np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0))
+    _, _, terminated, _, info = env.step(np.zeros(7))
+    assert terminated and info["failed"] and not info["is_success"]
+    env.reset(seed=0)
+    _put_cup(env, (1.5, 0.0))
+    _, _, terminated, _, info = env.step(np.zeros(7))
+    assert terminated and info["failed"]
+
+
+def test_push_cup_start_direction_is_the_seed_modulo_three():
+    env = gym.make("KP/RM65PushCup-v0")
+    task = get_task("KP/RM65PushCup-v0")
+    directions = [int(env.reset(seed=s)[1]["start_direction"]) for s in task.test_seeds]
+    assert np.bincount(directions).tolist() == [30, 30, 30]
+    assert directions[:3] == [s % 3 for s in list(task.test_seeds)[:3]]
