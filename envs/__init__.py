@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from kan_policy.envs import pusht  # noqa: F401  (registers its tasks)
+from kan_policy.envs import kitchen, pusht  # noqa: F401  (register their tasks)
 from kan_policy.envs.dataset_catalog import register_kp_datasets
 from kan_policy.envs.task_registry import (
     TaskSpec,

@@ -1,9 +1,9 @@
 """Property-based fuzz of every registered ``KP/*`` env: random seeds, in- and out-of-space actions.
 
 Invariants: finite observations inside ``observation_space``, every ``info`` with the keys of
-the reset's ``info``, and determinism under the same seed. The default run is sized to take
-seconds; ``-m slow`` runs a larger profile. New env families get the fuzz by being registered
-under ``KP/``.
+the reset's ``info``, and determinism under the same seed (whatever the env ran before). The
+default run is sized to take seconds; ``-m slow`` runs a larger profile. New env families get
+the fuzz by being registered under ``KP/``.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import kan_policy.envs  # noqa: F401  (registers the ids)
+from kan_policy.envs import get_task  # registers the ids
 from kan_policy.envs.seeding import SEED_LIMIT
 
 
@@ -34,8 +34,7 @@ def _actions(space: gym.spaces.Box, n: int):
     return st.lists(st.lists(value, min_size=space.shape[0], max_size=space.shape[0]), max_size=n)
 
 
-def _rollout(env_id: str, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
-    env = gym.make(env_id)
+def _rollout(env: gym.Env, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
@@ -48,7 +47,6 @@ def _rollout(env_id: str, seed: int, actions: list[list[float]]) -> list[np.ndar
         if terminated or truncated:
             obs, info = env.reset()
     assert obs in env.observation_space and np.isfinite(obs).all(), obs
-    env.close()
     return observations
 
 
@@ -58,12 +56,16 @@ def _fuzz(env_id: str, examples: int, steps: int) -> None:
     @settings(max_examples=examples, deadline=None, suppress_health_check=list(HealthCheck))
     @given(seed=st.integers(0, SEED_LIMIT - 1), actions=_actions(env.action_space, steps))
     def check(seed, actions):
-        first = _rollout(env_id, seed, actions)
-        again = _rollout(env_id, seed, actions)
+        # The same env twice: a seeded reset must not depend on the episodes before it.
+        first = _rollout(env, seed, actions)
+        again = _rollout(env, seed, actions)
         for a, b in zip(first, again, strict=True):
             np.testing.assert_array_equal(a, b)
 
-    check()
+    try:
+        check()
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("env_id", fuzzed_env_ids())
@@ -81,11 +83,11 @@ def test_fuzzed_rollouts_keep_the_env_invariants_long(env_id):
 def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
-    obs, *_ = env.step(np.array([1e308, 256.0]))
+    obs, *_ = env.step(np.resize([1e308, -1e308], env.action_space.shape))
     assert np.isfinite(obs).all() and obs in env.observation_space
 
 
-@pytest.mark.parametrize("env_id", fuzzed_env_ids())
+@pytest.mark.parametrize("env_id", [i for i in fuzzed_env_ids() if get_task(i).family == "pusht"])
 def test_corner_targets_and_pushes_do_not_push_the_t_out_of_the_space(env_id):
     # The probe that found the escape: alternating corner targets and pushes at the block
     # (88 of 100 such episodes left the space before the T was held inside it).
