@@ -1,9 +1,9 @@
 """Property-based fuzz of every registered ``KP/*`` env: random seeds, in- and out-of-space actions.
 
 Invariants: finite observations inside ``observation_space``, every ``info`` with the keys of
-the reset's ``info``, and determinism under the same seed. The default run is sized to take
-seconds; ``-m slow`` runs a larger profile. New env families get the fuzz by being registered
-under ``KP/``.
+the reset's ``info``, and determinism under the same seed (whatever the env ran before). The
+default run is sized to take seconds; ``-m slow`` runs a larger profile. New env families get
+the fuzz by being registered under ``KP/``.
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import kan_policy.envs  # noqa: F401  (registers the ids)
-from kan_policy.envs import get_task
+from kan_policy.envs import get_task  # registers the ids
 from kan_policy.envs.seeding import SEED_LIMIT
 from kan_policy.envs.task_registry import flatten_observation
 
@@ -25,9 +24,9 @@ def fuzzed_env_ids() -> list[str]:
     return sorted(env_id for env_id in gym.registry if env_id.startswith("KP/"))
 
 
-def _flat(env_id: str, obs) -> np.ndarray:
+def _flat(env: gym.Env, obs) -> np.ndarray:
     """The observation as the flat vector of its task's layout (a dict observation too)."""
-    return flatten_observation(get_task(env_id), obs)
+    return flatten_observation(get_task(env.spec.id), obs)
 
 
 def _actions(space: gym.spaces.Box, n: int):
@@ -41,21 +40,19 @@ def _actions(space: gym.spaces.Box, n: int):
     return st.lists(st.lists(value, min_size=space.shape[0], max_size=space.shape[0]), max_size=n)
 
 
-def _rollout(env_id: str, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
-    env = gym.make(env_id)
+def _rollout(env: gym.Env, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
-    observations = [_flat(env_id, obs)]
+    observations = [_flat(env, obs)]
     for action in actions:
-        assert obs in env.observation_space and np.isfinite(_flat(env_id, obs)).all(), (obs, action)
+        assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), (obs, action)
         assert set(info) >= keys, set(info)
         obs, _, terminated, truncated, info = env.step(np.asarray(action))
-        observations.append(_flat(env_id, obs))
+        observations.append(_flat(env, obs))
         if terminated or truncated:
             obs, info = env.reset()
-    assert obs in env.observation_space and np.isfinite(_flat(env_id, obs)).all(), obs
-    env.close()
+    assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), obs
     return observations
 
 
@@ -65,12 +62,16 @@ def _fuzz(env_id: str, examples: int, steps: int) -> None:
     @settings(max_examples=examples, deadline=None, suppress_health_check=list(HealthCheck))
     @given(seed=st.integers(0, SEED_LIMIT - 1), actions=_actions(env.action_space, steps))
     def check(seed, actions):
-        first = _rollout(env_id, seed, actions)
-        again = _rollout(env_id, seed, actions)
+        # The same env twice: a seeded reset must not depend on the episodes before it.
+        first = _rollout(env, seed, actions)
+        again = _rollout(env, seed, actions)
         for a, b in zip(first, again, strict=True):
             np.testing.assert_array_equal(a, b)
 
-    check()
+    try:
+        check()
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("env_id", fuzzed_env_ids())
@@ -88,10 +89,8 @@ def test_fuzzed_rollouts_keep_the_env_invariants_long(env_id):
 def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
-    action = (env.action_space.low + env.action_space.high).astype(np.float64) / 2
-    action[0] = 1e308
-    obs, *_ = env.step(action)
-    assert np.isfinite(_flat(env_id, obs)).all() and obs in env.observation_space
+    obs, *_ = env.step(np.resize([1e308, -1e308], env.action_space.shape))
+    assert np.isfinite(_flat(env, obs)).all() and obs in env.observation_space
 
 
 @pytest.mark.parametrize("env_id", [i for i in fuzzed_env_ids() if get_task(i).family == "pusht"])
