@@ -20,6 +20,7 @@ from pathlib import Path
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
+from kan_policy.agents.variants import VARIANTS
 from kan_policy.envs import default_task_id, registered_tasks
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
 from kan_policy.envs.demo_collection import STAGING_SUFFIX, collect_demos
@@ -74,9 +75,7 @@ def run_collect(args: argparse.Namespace) -> int:
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``kan-policy train``."""
-    from kan_policy.agents.training.hydra_entry import config_variants
-
-    parser.add_argument("variant", choices=config_variants(), help="the variant to train")
+    parser.add_argument("variant", choices=list(VARIANTS), help="the variant to train")
     parser.add_argument(
         "overrides", nargs="*", metavar="KEY=VALUE", help="Hydra overrides, e.g. train.steps=200"
     )

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
 import torch
 from torch import Tensor, nn
 
+from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
@@ -22,10 +27,17 @@ class DiffusionPolicy(nn.Module):
     a policy: the normalizer fitted on the demonstrations, the noise schedule, the sampler and the
     slicing of the executed actions ``a[To-1 : To-1+Ta]`` (Diffusion Policy's convention).
 
+    Implements :class:`~kan_policy.agents.chunked_policy.ChunkedPolicy` (policy type
+    ``"diffusion"``).
+
     Args:
         config: The policy's config; the denoiser is built from ``config.denoiser`` and
             ``config.preset``.
     """
+
+    POLICY_TYPE: ClassVar[str] = "diffusion"
+    #: Inference-only settings :meth:`with_sampling_overrides` may change.
+    SAMPLING_FIELDS: ClassVar[tuple[str, ...]] = ("num_inference_steps", "sampler")
 
     def __init__(self, config: DiffusionPolicyConfig) -> None:
         super().__init__()
@@ -87,6 +99,45 @@ class DiffusionPolicy(nn.Module):
             return
         device = next(self.parameters()).device
         self.generator = torch.Generator(device=device).manual_seed(int(seed))
+
+    def make_loss(
+        self, *, generator: torch.Generator | None, mask_padding: bool
+    ) -> DiffusionChunkLoss:
+        """The chunk denoising loss of ``config.prediction_type`` (a TorchRL ``LossModule``)."""
+        return DiffusionChunkLoss(
+            self,
+            n_obs_steps=self.config.n_obs_steps,
+            generator=generator,
+            mask_padding=mask_padding,
+        )
+
+    def optim_groups(self, weight_decay: float) -> list[dict[str, Any]]:
+        """The denoiser's own AdamW groups if it defines them (transformers), else one group."""
+        groups_fn = getattr(self.denoiser, "optim_groups", None)
+        if callable(groups_fn):
+            return groups_fn(weight_decay)
+        return [{"params": [p for p in self.parameters() if p.requires_grad]}]
+
+    def sampling_settings(self) -> Mapping[str, Any]:
+        """Sampler and denoising steps (plus ``compiled_for_inference`` when it is on)."""
+        settings: dict[str, Any] = {f: getattr(self.config, f) for f in self.SAMPLING_FIELDS}
+        if self.compiled_for_inference:  # absent = eager, as in older evaluation manifests
+            settings["compiled_for_inference"] = True
+        return settings
+
+    def with_sampling_overrides(self, **overrides: Any) -> None:
+        """Change ``num_inference_steps`` or ``sampler`` (validated by the config).
+
+        Raises:
+            ValueError: Another setting, or an invalid value.
+        """
+        unknown = sorted(set(overrides) - set(self.SAMPLING_FIELDS))
+        if unknown:
+            raise ValueError(
+                f"diffusion policies have no sampling setting {unknown}; "
+                f"valid: {list(self.SAMPLING_FIELDS)}"
+            )
+        self.config = dataclasses.replace(self.config, **overrides)
 
     @staticmethod
     def _check_last_dim(name: str, x: Tensor, size: int) -> None:

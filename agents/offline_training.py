@@ -1,4 +1,4 @@
-"""Offline training of diffusion policies with ``torchrl.trainers.Trainer``.
+"""Offline training of chunked policies with ``torchrl.trainers.Trainer``.
 
 TorchRL's ``Trainer`` is built around a data collector. Offline, a stand-in collector
 (:class:`OfflineTicker`) yields one empty frame per optimisation step, so the trainer's frame
@@ -28,11 +28,11 @@ from torchrl.trainers.trainers import DefaultOptimizationStepper
 from typing_extensions import override
 
 from kan_policy.agents.checkpoint_integrity import VerifiedCheckpoint
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.policy_checkpoint import save_policy_snapshot
 
-EvaluateFn = Callable[[DiffusionPolicy], Mapping[str, float]]
+EvaluateFn = Callable[[ChunkedPolicy], Mapping[str, float]]
 _training_clock = time.perf_counter  # s; the clock of the snapshots' ``train_seconds``
 
 
@@ -209,7 +209,9 @@ class ProgressLogHook(_StatelessHook):
         self._last_time = now
         out: dict[str, Any] = {"train/samples_per_s": self._rate, "log_pbar": True}
         if average_losses is not None:
-            out["train/loss"] = float(average_losses["loss_diffusion"])
+            # The total the optimizer minimises: TorchRL sums every ``loss_*`` entry.
+            terms = [v for k, v in average_losses.items() if str(k).startswith("loss_")]
+            out["train/loss"] = float(sum(terms))
         return out
 
     @override
@@ -308,23 +310,23 @@ class EvaluationHook(TrainerHookBase):
 
 
 def make_optimizer(
-    policy: DiffusionPolicy,
+    policy: ChunkedPolicy,
     *,
     lr: float,
     betas: tuple[float, float],
     weight_decay: float,
 ) -> torch.optim.AdamW:
-    """AdamW as Diffusion Policy: the denoiser's own groups if it defines them, else one group.
+    """AdamW over the policy's own parameter groups (:meth:`ChunkedPolicy.optim_groups`).
 
-    Transformers split decay / no-decay parameters (``optim_groups``); rational coefficients of
-    Group-KAN heads are in the no-decay group, never dropped. The fused implementation is used
-    when every parameter is a floating-point CPU or CUDA tensor (the same update; on the cpu
-    preset of KP-C it takes 4 ms instead of 17 ms per step).
+    Diffusion transformers split decay / no-decay parameters as Diffusion Policy; rational
+    coefficients of Group-KAN heads are in the no-decay group, never dropped. The fused
+    implementation is used when every parameter is a floating-point CPU or CUDA tensor (the same
+    update; on the cpu preset of KP-C it takes 4 ms instead of 17 ms per step).
+
+    Raises:
+        RuntimeError: The groups leave out a trainable parameter.
     """
-    groups_fn = getattr(policy.denoiser, "optim_groups", None)
-    groups = groups_fn(weight_decay) if callable(groups_fn) else None
-    if groups is None:
-        groups = [{"params": [p for p in policy.parameters() if p.requires_grad]}]
+    groups = policy.optim_groups(weight_decay)
     grouped = {id(p) for group in groups for p in group["params"]}
     missing = [n for n, p in policy.named_parameters() if p.requires_grad and id(p) not in grouped]
     if missing:
@@ -358,7 +360,7 @@ def make_warmup_cosine_schedule(
 def make_offline_trainer(
     *,
     loss_module: nn.Module,
-    policy: DiffusionPolicy,
+    policy: ChunkedPolicy,
     optimizer: torch.optim.Optimizer,
     buffer: TensorDictReplayBuffer,
     sample_generator: torch.Generator,

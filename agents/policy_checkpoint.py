@@ -2,8 +2,11 @@
 
 A snapshot is a ``torchrl.checkpoint.Checkpoint`` archive (one ZIP file, written atomically,
 tensors stored as TensorDict memmaps and read without unpickling) holding one component,
-``policy`` (the state dict of a :class:`DiffusionPolicy`, normalizer included), and manifest
-metadata ``kan_policy`` with the policy config and provenance (step, training seed, env id).
+``policy`` (the state dict of a :class:`~kan_policy.agents.chunked_policy.ChunkedPolicy`,
+normalizer included), and manifest metadata ``kan_policy`` with the policy type, its config and
+provenance (step, training seed, env id). Loading rebuilds the policy through the policy-type
+registry (:mod:`~kan_policy.agents.policy_types`); snapshots written before the type was recorded
+are diffusion policies.
 Every file's size and SHA-256 are recorded and checked on load
 (:mod:`~kan_policy.agents.checkpoint_integrity`), and non-finite weights are refused, so a
 corrupt snapshot raises ``ValueError`` naming it instead of loading zeros or NaN.
@@ -20,15 +23,16 @@ import torch
 from torchrl.checkpoint import Checkpoint, CheckpointError
 
 from kan_policy.agents.checkpoint_integrity import VerifiedCheckpoint
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
-from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.agents.chunked_policy import ChunkedPolicy
+from kan_policy.agents.policy_types import get_policy_type
 
 SNAPSHOT_FORMAT_VERSION = 1
 _METADATA_KEY = "kan_policy"
+_LEGACY_POLICY_TYPE = "diffusion"  # snapshots without a "policy_type" entry
 
 
 def save_policy_snapshot(
-    policy: DiffusionPolicy, path: str | Path, *, info: Mapping[str, Any] | None = None
+    policy: ChunkedPolicy, path: str | Path, *, info: Mapping[str, Any] | None = None
 ) -> Path:
     """Write ``policy`` (use the EMA copy for evaluation) as a self-contained snapshot.
 
@@ -43,6 +47,7 @@ def save_policy_snapshot(
     metadata = {
         _METADATA_KEY: {
             "format_version": SNAPSHOT_FORMAT_VERSION,
+            "policy_type": policy.POLICY_TYPE,
             "policy_config": policy.config.to_dict(),
             "info": dict(info or {}),
         }
@@ -77,31 +82,36 @@ def load_policy_snapshot(
     path: str | Path,
     *,
     expected_env_id: str | None = None,
-    expected_denoiser: str | None = None,
+    expected_variant: str | None = None,
     map_location: str | torch.device | None = None,
-) -> tuple[DiffusionPolicy, dict[str, Any]]:
+) -> tuple[ChunkedPolicy, dict[str, Any]]:
     """Rebuild a policy from a snapshot.
 
     Args:
         path: A file written by :func:`save_policy_snapshot`.
         expected_env_id: If given, the snapshot must have been trained for this env.
-        expected_denoiser: If given, the snapshot must hold this variant (e.g. ``"kp_c"``).
+        expected_variant: If given, the snapshot must hold this variant (e.g. ``"kp_c"``).
         map_location: Device for the tensors.
 
     Returns:
         ``(policy in eval mode, metadata)``.
 
     Raises:
-        ValueError: Wrong file, another env or variant, a corrupted payload (truncated or
-            altered files, a broken archive) or non-finite weights; the message names ``path``.
+        ValueError: Wrong file, an unregistered policy type, another env or variant, a corrupted
+            payload (truncated or altered files, a broken archive) or non-finite weights; the
+            message names ``path``.
     """
     metadata = read_snapshot_metadata(path)
-    config = DiffusionPolicyConfig.from_dict(metadata["policy_config"])
+    try:
+        policy_type = get_policy_type(metadata.get("policy_type", _LEGACY_POLICY_TYPE))
+    except ValueError as error:
+        raise ValueError(f"{path}: {error}") from None
+    config = policy_type.config_from_dict(metadata["policy_config"])
     if expected_env_id is not None and config.env_id != expected_env_id:
         raise ValueError(f"{path} was trained for env {config.env_id!r}, not {expected_env_id!r}")
-    if expected_denoiser is not None and config.denoiser != expected_denoiser:
-        raise ValueError(f"{path} holds variant {config.denoiser!r}, not {expected_denoiser!r}")
-    policy = DiffusionPolicy(config)
+    if expected_variant is not None and config.variant != expected_variant:
+        raise ValueError(f"{path} holds variant {config.variant!r}, not {expected_variant!r}")
+    policy = policy_type.instantiate(config)
     try:
         VerifiedCheckpoint(policy=policy).load(path, map_location=map_location)
     except (CheckpointError, RuntimeError, KeyError, OSError, zipfile.BadZipFile) as error:

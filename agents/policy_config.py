@@ -74,6 +74,11 @@ class DiffusionPolicyConfig:
             )
         object.__setattr__(self, "denoiser_overrides", dict(self.denoiser_overrides))
 
+    @property
+    def variant(self) -> str:
+        """The variant name (the denoiser's: a diffusion variant is its denoiser)."""
+        return self.denoiser
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-compatible representation (stored in checkpoints)."""
         return dataclasses.asdict(self)

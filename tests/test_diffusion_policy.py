@@ -19,7 +19,7 @@ from tiny_training import (
 )
 
 import kan_policy.envs
-from kan_policy.agents.diffusion_actor import make_chunked_policy, make_diffusion_actor
+from kan_policy.agents.chunked_actor import make_chunked_policy, make_policy_actor
 from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import (
@@ -115,7 +115,7 @@ def test_bad_observations_are_rejected():
 
 
 def test_actor_is_a_tensordict_module():
-    actor = make_diffusion_actor(make_policy())
+    actor = make_policy_actor(make_policy())
     td = actor(TensorDict({"obs_history": obs_history(2)}, batch_size=[2]))
     assert td["action_pred"].shape == (2, H, ACTION_DIM)
     assert td["action_chunk"].shape == (2, TA, ACTION_DIM)
@@ -144,7 +144,7 @@ def test_snapshot_round_trip_and_refusals(tmp_path):
     policy = make_policy()
     path = save_policy_snapshot(policy, tmp_path / "p.ckpt", info={"step": 7})
     assert read_snapshot_metadata(path)["info"] == {"step": 7}
-    loaded, metadata = load_policy_snapshot(path, expected_env_id=ENV_ID, expected_denoiser="dp_c")
+    loaded, metadata = load_policy_snapshot(path, expected_env_id=ENV_ID, expected_variant="dp_c")
     assert loaded.config == policy.config and metadata["info"]["step"] == 7
     obs = obs_history()
     policy.set_sampling_seed(3)
@@ -153,7 +153,7 @@ def test_snapshot_round_trip_and_refusals(tmp_path):
     with pytest.raises(ValueError, match="trained for env"):
         load_policy_snapshot(path, expected_env_id="KP/PushTKeypoints-v0")
     with pytest.raises(ValueError, match="holds variant"):
-        load_policy_snapshot(path, expected_denoiser="kp_c")
+        load_policy_snapshot(path, expected_variant="kp_c")
     garbage = tmp_path / "garbage.ckpt"
     garbage.write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable kan-policy policy snapshot"):

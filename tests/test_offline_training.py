@@ -128,7 +128,7 @@ def test_snapshots_hold_the_ema_policy(tmp_path, variant):
     assert snapshots == ["last.ckpt", "step_0000003.ckpt", "step_0000006.ckpt"]
 
     policy, metadata = load_policy_snapshot(
-        tmp_path / "snapshots" / "last.ckpt", expected_denoiser=variant
+        tmp_path / "snapshots" / "last.ckpt", expected_variant=variant
     )
     assert metadata["info"]["step"] == 6
     expected = run.ema.module.state_dict()

@@ -112,7 +112,7 @@ def _assert_trained_and_evaluated(result, run_dir, variant, label):
     assert [r["seed"] for r in records] == [100000, 100001]
     assert (run_dir / "checkpoints" / "checkpoint-000000000004").is_dir()
     policy, metadata = load_policy_snapshot(
-        run_dir / "snapshots" / "last.ckpt", expected_env_id=ENV_ID, expected_denoiser=variant
+        run_dir / "snapshots" / "last.ckpt", expected_env_id=ENV_ID, expected_variant=variant
     )
     assert metadata["info"]["step"] == 4
     assert policy.config.horizon == 8
@@ -127,7 +127,7 @@ def test_kp_c_recipe_trains_evaluates_and_checkpoints(kp_c_run):
 def test_snapshot_of_another_variant_is_refused(kp_c_run):
     _, run_dir = kp_c_run
     with pytest.raises(ValueError, match="holds variant 'kp_c', not 'dp_c'"):
-        load_policy_snapshot(run_dir / "snapshots" / "last.ckpt", expected_denoiser="dp_c")
+        load_policy_snapshot(run_dir / "snapshots" / "last.ckpt", expected_variant="dp_c")
 
 
 def test_corrupt_snapshot_fails_with_a_clear_message(kp_c_run, tmp_path):

@@ -47,7 +47,6 @@ from kan_policy.agents.evaluation.protocol import (
     HEADLINE_RULE,
     SELECTION_RULES,
     TABLE_METRICS,
-    TABLE_PAIRS,
     ProtocolResult,
     evaluate_protocol,
     format_number,
@@ -74,12 +73,12 @@ from kan_policy.agents.evaluation.snapshot_evaluation import (
     set_threads,
 )
 from kan_policy.agents.training.config_schema import validate
-from kan_policy.agents.training.hydra_entry import compose_config, config_variants
+from kan_policy.agents.training.hydra_entry import compose_config
 from kan_policy.agents.training.offline_run import run
-from kan_policy.agents.training.run_setup import VARIANT_LABELS, make_demonstrations
+from kan_policy.agents.training.run_setup import make_demonstrations
+from kan_policy.agents.variants import VARIANTS, comparison_pairs, table_variants, variant_label
 from kan_policy.envs.task_registry import get_task
 
-DEFAULT_VARIANTS = ("dp_c", "kp_c", "dp_t", "kp_t")
 WALL_TIME_FILE = "wall_time.json"
 
 
@@ -167,7 +166,7 @@ def overrides_for(variant: str, overrides: Sequence[str]) -> list[str]:
     chosen = []
     for override in overrides:
         prefix, colon, rest = override.partition(":")
-        if colon and "=" not in prefix and prefix in available_variants():
+        if colon and "=" not in prefix and prefix in VARIANTS:
             if prefix == variant:
                 chosen.append(rest)
         else:
@@ -290,7 +289,7 @@ def train_and_evaluate(
     """
     records: list[EpisodeRecord] = []
     for (variant, seed), cfg in configs.items():
-        print(f"=== {VARIANT_LABELS[variant]} seed {seed}: {cfg.run_dir}")
+        print(f"=== {variant_label(variant)} seed {seed}: {cfg.run_dir}")
         tic = time.perf_counter()
         try:
             final = train_if_needed(cfg, plan.evaluation)
@@ -352,7 +351,7 @@ def render_report(
     headline = results_by_rule[HEADLINE_RULE]
     tasks = sorted({task for task, _ in headline})
     present = set(methods)
-    pairs = [pair for pair in TABLE_PAIRS if set(pair) <= present]
+    pairs = comparison_pairs([name for name, v in VARIANTS.items() if v.label in present])
     paper = {key: value for task in tasks for key, value in paper_reference(task, methods).items()}
     parts = [
         "# Push-T: KAN Policy vs Diffusion Policy (paper Table I layout)",
@@ -515,11 +514,6 @@ def write_comparison(
 # ----------------------------------------------------------------------------- CLI
 
 
-def available_variants() -> list[str]:
-    """Variants that have a training config (``kan_policy/agents/training/configs``)."""
-    return list(config_variants())
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     parser = argparse.ArgumentParser(
@@ -529,9 +523,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--variants",
         nargs="+",
-        choices=sorted(VARIANT_LABELS),
-        default=list(DEFAULT_VARIANTS),
-        help="recipes to train (default: all four)",
+        choices=list(VARIANTS),
+        default=list(table_variants("I")),
+        help="variants to train (default: Table I's DP-C, KP-C, DP-T, KP-T)",
     )
     parser.add_argument(
         "--seeds",
@@ -637,7 +631,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         clock = session.add_to(clock_path)
     first = next(iter(configs.values()))
     settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
-    methods = [VARIANT_LABELS[v] for v in plan.variants]
+    methods = [variant_label(v) for v in plan.variants]
     text = write_comparison(
         records, plan.out, methods=methods, top_k=plan.top_k, settings_lines=settings_lines
     )

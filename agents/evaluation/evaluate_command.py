@@ -134,7 +134,13 @@ def load_snapshots(args: argparse.Namespace) -> list[Snapshot]:
     ]
     if args.compile:
         for snapshot in snapshots:
-            snapshot.policy.compile_for_inference()
+            compile_for_inference = getattr(snapshot.policy, "compile_for_inference", None)
+            if compile_for_inference is None:
+                raise ValueError(
+                    f"--compile: {snapshot.path} holds a {snapshot.policy.POLICY_TYPE!r} policy, "
+                    "which has no compiled inference"
+                )
+            compile_for_inference()
     if len({s.env_id for s in snapshots}) > 1:
         found = ", ".join(f"{s.path}: {s.env_id}" for s in snapshots)
         raise ValueError(f"the checkpoints were trained for different envs ({found})")

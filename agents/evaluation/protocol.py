@@ -25,12 +25,14 @@ from typing import Literal
 import numpy as np
 
 from kan_policy.agents.evaluation.records import EpisodeRecord
+from kan_policy.agents.variants import comparison_pairs, table_variants, variant_label
 
 SelectionRule = Literal["top_k", "max", "last"]
 SELECTION_RULES: tuple[str, ...] = ("top_k", "max", "last")
 HEADLINE_RULE: SelectionRule = "top_k"
-TABLE_METHODS: tuple[str, ...] = ("DP-C", "KP-C", "DP-T", "KP-T")
-TABLE_PAIRS: tuple[tuple[str, str], ...] = (("KP-C", "DP-C"), ("KP-T", "DP-T"))
+# Table I's rows and its KAN-vs-baseline pairs, from the variant table.
+TABLE_METHODS: tuple[str, ...] = tuple(variant_label(v) for v in table_variants("I"))
+TABLE_PAIRS: tuple[tuple[str, str], ...] = tuple(comparison_pairs(table_variants("I")))
 TABLE_METRICS: tuple[str, ...] = ("success", "execution_time", "curvature", "dsj")
 
 

@@ -21,8 +21,8 @@ from torch import nn
 from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
-from kan_policy.agents.diffusion_actor import make_chunked_policy
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_actor import make_chunked_policy
+from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.evaluation.records import EpisodeRecord, build_task_episode_record
 from kan_policy.envs.task_registry import TaskSpec
 
@@ -102,7 +102,7 @@ def _first_done_index(done: torch.Tensor) -> np.ndarray:
 
 
 def evaluate_policy(
-    policy: DiffusionPolicy,
+    policy: ChunkedPolicy,
     make_env: EnvFactory,
     *,
     task: TaskSpec,

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
     load_records_json,
@@ -30,7 +30,8 @@ from kan_policy.agents.evaluation.records import (
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.agents.training.config_schema import check_device
-from kan_policy.agents.training.run_setup import VARIANT_LABELS, make_eval_env_factory
+from kan_policy.agents.training.run_setup import make_eval_env_factory
+from kan_policy.agents.variants import variant_label
 from kan_policy.envs.file_digest import file_sha256
 from kan_policy.envs.seeding import check_seed_range
 from kan_policy.envs.task_registry import TaskSpec, get_task
@@ -190,7 +191,7 @@ class Snapshot:
     """
 
     path: Path
-    policy: DiffusionPolicy
+    policy: ChunkedPolicy
     env_id: str
     labels: EpisodeLabels
     sha256: str
@@ -268,13 +269,13 @@ def load_snapshot(
             f"but {env_id} has ({obs_dim}, {action_dim})"
         )
     if num_inference_steps is not None:
-        policy.config = dataclasses.replace(policy.config, num_inference_steps=num_inference_steps)
+        policy.with_sampling_overrides(num_inference_steps=num_inference_steps)
     info = metadata.get("info", {})
     labels = EpisodeLabels(
         checkpoint_id=checkpoint_id or path.stem,
         checkpoint_step=int(info.get("step", 0)),
         training_seed=int(info.get("train_seed", 0)),
-        variant=VARIANT_LABELS.get(policy.config.denoiser, policy.config.denoiser),
+        variant=variant_label(policy.config.variant),
         task=env_id,
     )
     return Snapshot(path, policy, env_id, labels, file_sha256(path))
@@ -344,11 +345,8 @@ class ResultsFolder:
             "task": snapshot.env_id,
             "max_steps": settings.max_steps,
             "sampling_seed": settings.sampling_seed,
-            "num_inference_steps": snapshot.policy.config.num_inference_steps,
-            "sampler": snapshot.policy.config.sampler,
+            **snapshot.policy.sampling_settings(),
         }
-        if snapshot.policy.compiled_for_inference:  # absent = eager, as in older manifests
-            entry["compiled_for_inference"] = True
         name = _key_name(snapshot.key)
         stored = self.checkpoints.get(name)
         if stored is not None:

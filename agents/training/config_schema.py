@@ -13,6 +13,7 @@ from typing import Any
 import torch
 from hydra.core.config_store import ConfigStore
 
+from kan_policy.agents.variants import get_variant
 from kan_policy.envs.demo_collection import check_collection_seed
 from kan_policy.envs.seeding import check_seed_range
 from kan_policy.envs.task_registry import default_task_id, get_task
@@ -20,7 +21,7 @@ from kan_policy.envs.task_registry import default_task_id, get_task
 
 @dataclass
 class ModelConfig:
-    """Denoiser choice: ``name`` in dp_c, kp_c, dp_t, kp_t, dp_c_groupkan, dp_t_kanlinear."""
+    """The variant (``name``: a row of ``kan_policy.agents.variants.VARIANTS``) and its size."""
 
     name: str = "kp_c"
     preset: str = "cpu"
@@ -149,6 +150,10 @@ def validate(cfg: Any) -> None:
     if not cfg.env:
         cfg.env = default_task_id()
     get_task(cfg.env)
+    try:
+        get_variant(cfg.model.name)
+    except ValueError as error:
+        raise ValueError(f"model.name: {error}") from None
     optional_positive = {"eval.episodes": cfg.eval.episodes, "eval.max_steps": cfg.eval.max_steps}
     for key, value in optional_positive.items():
         if value is not None and value < 1:

@@ -1,6 +1,7 @@
 """Entry points of offline training: a variant's config (Hydra, validated) and the run itself.
 
-Every variant has one YAML file in ``configs/`` (shipped with the package); all share the
+Every variant of the variant table (:mod:`~kan_policy.agents.variants`) names a YAML file in
+``configs/`` (shipped with the package; variants that train alike share one); all share the
 schema of :mod:`~kan_policy.agents.training.config_schema`. ``recipes/<variant>_offline.py``
 use :func:`hydra_main`; ``kan-policy train`` and the comparison use :func:`compose_config`.
 """
@@ -18,28 +19,24 @@ from omegaconf import DictConfig
 from kan_policy.agents.training.config_schema import register_schema
 from kan_policy.agents.training.data_parallel import run_data_parallel
 from kan_policy.agents.training.offline_run import run
+from kan_policy.agents.variants import get_variant
 
-#: The variants' config files, ``<variant>_offline.yaml``.
+#: The training config files named by the variant table (``Variant.config``).
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
-_CONFIG_SUFFIX = "_offline"
-
-
-def config_variants() -> tuple[str, ...]:
-    """The variants that have a config file, sorted."""
-    return tuple(sorted(p.stem.removesuffix(_CONFIG_SUFFIX) for p in CONFIG_DIR.glob("*.yaml")))
 
 
 def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
     """The config of ``variant`` with Hydra ``key=value`` overrides (unknown keys are errors).
 
+    The variant's config file (:attr:`Variant.config`) with ``model.name`` set to ``variant``.
+
     Raises:
-        ValueError: ``variant`` has no config file (the message lists those that do).
+        ValueError: ``variant`` is not in the variant table (the message lists the variants).
     """
-    if variant not in config_variants():
-        raise ValueError(f"variant must be one of {list(config_variants())}, got {variant!r}")
+    entry = get_variant(variant)
     register_schema()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=f"{variant}{_CONFIG_SUFFIX}", overrides=list(overrides))
+        return compose(config_name=entry.config, overrides=[f"model.name={entry.name}", *overrides])
 
 
 def train(cfg: DictConfig) -> dict | None:

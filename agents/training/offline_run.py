@@ -19,8 +19,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torchrl.checkpoint import Checkpoint
 
 from kan_policy.agents.checkpoint_integrity import newest_checkpoint
-from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
@@ -28,7 +27,6 @@ from kan_policy.agents.evaluation.summary_table import format_results_table
 from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
 from kan_policy.agents.training.config_schema import check_batch_split, validate
 from kan_policy.agents.training.run_setup import (
-    VARIANT_LABELS,
     check_demonstrations,
     init_distributed,
     make_demonstrations,
@@ -40,6 +38,7 @@ from kan_policy.agents.training.run_setup import (
     run_identity,
     select_train_episodes,
 )
+from kan_policy.agents.variants import variant_label
 from kan_policy.agents.window_sampler import make_window_buffer
 from kan_policy.envs.task_registry import get_task
 from kan_policy.modules.denoiser_factory import count_parameters
@@ -70,9 +69,9 @@ def run(cfg: DictConfig) -> dict | None:
     # POLICY: normalizer fitted on every demonstration frame, as Diffusion Policy.
     policy_config = make_policy_config(cfg, rows["observation"].shape[-1], rows["action"].shape[-1])
     policy = make_policy(policy_config, rows, cfg.device)
-    variant = VARIANT_LABELS[cfg.model.name]
+    variant = variant_label(cfg.model.name)
     if rank == 0:
-        print(f"{variant} ({cfg.model.preset}): {count_parameters(policy.denoiser):,} parameters")
+        print(f"{variant} ({cfg.model.preset}): {count_parameters(policy):,} parameters")
 
     # WINDOWS with DP's edge padding; each rank draws its own stream.
     train_rows = select_train_episodes(rows, cfg.data.max_train_episodes)
@@ -88,12 +87,7 @@ def run(cfg: DictConfig) -> dict | None:
 
     # LOSS, OPTIMIZER, EMA.
     loss_generator = torch.Generator(device=cfg.device).manual_seed(2_000_003 * cfg.seed + rank)
-    loss_module = DiffusionChunkLoss(
-        policy,
-        n_obs_steps=policy_config.n_obs_steps,
-        generator=loss_generator,
-        mask_padding=cfg.train.mask_padding,
-    )
+    loss_module = policy.make_loss(generator=loss_generator, mask_padding=cfg.train.mask_padding)
     if world_size > 1:
         loss_module = DistributedDataParallel(loss_module)
     optimizer = make_optimizer(
@@ -110,7 +104,7 @@ def run(cfg: DictConfig) -> dict | None:
     max_steps = cfg.eval.max_steps if cfg.eval.max_steps is not None else task.max_episode_steps
     make_env = make_eval_env_factory(cfg.env, policy_config.n_obs_steps, max_steps)
 
-    def evaluate_during_training(ema_policy: DiffusionPolicy) -> dict[str, float]:
+    def evaluate_during_training(ema_policy: ChunkedPolicy) -> dict[str, float]:
         records, _ = evaluate_policy(
             ema_policy,
             make_env,

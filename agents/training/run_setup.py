@@ -20,24 +20,16 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 
 import kan_policy.envs
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_policy import ChunkedPolicy, ChunkedPolicyConfig
 from kan_policy.agents.evaluation.rollout import EnvFactory
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.agents.policy_types import get_policy_type
+from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from kan_policy.envs.demo_collection import collect_demos_command
 from kan_policy.envs.task_registry import get_task
 
 VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
-
-# Short names the paper uses for the variants.
-VARIANT_LABELS = {
-    "dp_c": "DP-C",
-    "kp_c": "KP-C",
-    "dp_t": "DP-T",
-    "kp_t": "KP-T",
-    "dp_c_groupkan": "DP-C+Group-KAN",
-    "dp_t_kanlinear": "DP-T+KANLinear",
-}
 
 
 # ----------------------------------------------------------------------------- processes
@@ -162,8 +154,15 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
 # ----------------------------------------------------------------------------- policy
 
 
-def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> DiffusionPolicyConfig:
-    """The typed policy config of the run."""
+def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> ChunkedPolicyConfig:
+    """The typed policy config of the run, built for the policy family of ``cfg.model.name``."""
+    builders = {"diffusion": _diffusion_policy_config}
+    return builders[get_variant(cfg.model.name).policy_type](cfg, obs_dim, action_dim)
+
+
+def _diffusion_policy_config(
+    cfg: DictConfig, obs_dim: int, action_dim: int
+) -> DiffusionPolicyConfig:
     return DiffusionPolicyConfig(
         denoiser=cfg.model.name,
         preset=cfg.model.preset,
@@ -195,9 +194,9 @@ def check_demonstrations(rows: TensorDict, metadata: dict[str, Any], env_id: str
         )
 
 
-def make_policy(config: DiffusionPolicyConfig, rows: TensorDict, device: str) -> DiffusionPolicy:
+def make_policy(config: ChunkedPolicyConfig, rows: TensorDict, device: str) -> ChunkedPolicy:
     """Build the policy and fit its normalizer on all demonstration frames (as DP)."""
-    policy = DiffusionPolicy(config)
+    policy = get_policy_type(get_variant(config.variant).policy_type).instantiate(config)
     policy.fit_normalizer(rows["observation"].float(), rows["action"].float())
     return policy.to(device)
 

@@ -1,25 +1,23 @@
-"""The diffusion policy as TensorDict modules: one chunk per call, or chunked execution in envs."""
+"""Any chunked policy as TensorDict modules: one chunk per call, or chunked execution in envs."""
 
 from __future__ import annotations
 
 from tensordict.nn import TensorDictModule
 from torchrl.modules import MultiStepActorWrapper
 
-from kan_policy.agents.diffusion_policy import DiffusionPolicy
+from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.envs.torchrl_env import OBS_HISTORY_KEY
 
 
-def make_diffusion_actor(
-    policy: DiffusionPolicy, *, obs_key: str = OBS_HISTORY_KEY
-) -> TensorDictModule:
+def make_policy_actor(policy: ChunkedPolicy, *, obs_key: str = OBS_HISTORY_KEY) -> TensorDictModule:
     """Wrap a policy as a ``TensorDictModule``.
 
     Reads ``obs_key`` ``(*B, To, Do)`` and writes ``action_pred`` ``(*B, H, A)`` (the full predicted
-    horizon) and ``action_chunk`` ``(*B, Ta, A)`` (the actions to execute). Sampling is stochastic;
-    its noise comes from ``policy.generator`` (see :meth:`DiffusionPolicy.set_sampling_seed`).
+    horizon) and ``action_chunk`` ``(*B, Ta, A)`` (the actions to execute). Stochastic policies draw
+    their noise from the generator ``policy.set_sampling_seed`` sets.
 
     Args:
-        policy: A diffusion policy with a fitted normalizer.
+        policy: A chunked policy with a fitted normalizer.
         obs_key: Key of the observation history in the input tensordict.
 
     Returns:
@@ -29,7 +27,7 @@ def make_diffusion_actor(
 
 
 def make_chunked_policy(
-    policy: DiffusionPolicy,
+    policy: ChunkedPolicy,
     *,
     obs_key: str = OBS_HISTORY_KEY,
     replan_interval: int | None = None,
@@ -41,7 +39,7 @@ def make_chunked_policy(
     reset and every ``replan_interval`` steps (default: ``n_action_steps``, open loop).
 
     Args:
-        policy: A diffusion policy with a fitted normalizer.
+        policy: A chunked policy with a fitted normalizer.
         obs_key: Key of the observation history.
         replan_interval: Steps between predictions, ``<= n_action_steps``.
 
@@ -52,7 +50,7 @@ def make_chunked_policy(
     if replan_interval is not None and not 1 <= replan_interval <= n_steps:
         raise ValueError(f"replan_interval must be in [1, {n_steps}], got {replan_interval}")
     return MultiStepActorWrapper(
-        make_diffusion_actor(policy, obs_key=obs_key),
+        make_policy_actor(policy, obs_key=obs_key),
         n_steps=n_steps,
         replan_interval=replan_interval,
     )
