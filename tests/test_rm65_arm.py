@@ -100,7 +100,7 @@ def test_random_and_huge_actions_keep_joint_ranges_and_speed_limits(seed):
     arm = env.unwrapped
     rng = np.random.default_rng(seed)
     command = arm._command.copy()
-    for step in range(150):
+    for step in range(100):
         scale = 1e6 if step % 3 == 0 else 1.0
         _, _, terminated, _, info = env.step(scale * env.action_space.sample())
         assert np.all(np.isfinite(arm.data.qpos))

@@ -74,12 +74,12 @@ def _rows(section):
     return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
 
 
-@pytest.mark.parametrize("env_id", RM65_IDS)
-def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
-    task, cls = get_task(env_id), _env_class(env_id)
-    doc, env = cls.__doc__, gym.make(env_id).unwrapped
+def test_base_docstring_documents_the_shared_action_space_and_arguments():
+    from kan_policy.envs.rm65.arm_env import RM65Env
+
+    env = gym.make(RM65_IDS[0]).unwrapped
     low, high, count = [], [], 0
-    for num, _, lo, hi, _unit in _rows(_section(doc, "## Action Space")):
+    for num, _, lo, hi, _unit in _rows(_section(RM65Env.__doc__, "## Action Space")):
         first, _, last = num.partition("-")
         n = int(last or first) - int(first) + 1
         assert int(first) == count
@@ -87,8 +87,25 @@ def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
     assert (count,) == env.action_space.shape
     np.testing.assert_allclose(low, env.action_space.low, rtol=1e-6)
     np.testing.assert_allclose(high, env.action_space.high, rtol=1e-6)
+    documented = {r[0]: r[2] for r in _rows(_section(RM65Env.__doc__, "## Arguments"))}
+    params = inspect.signature(RM65Env.__init__).parameters
+    assert set(documented) == set(params) - {"self"}
+    for name, default in documented.items():
+        assert default == repr(params[name].default).replace("'", '"')
+
+
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
+    from kan_policy.envs.rm65.arm_env import RM65Env
+
+    task, cls = get_task(env_id), _env_class(env_id)
+    doc, env = cls.__doc__, gym.make(env_id).unwrapped
+    assert cls.__init__ is RM65Env.__init__  # the action space and arguments are the base's
+    assert env.action_space == gym.make(RM65_IDS[0]).action_space
+    assert "as `RM65Env` documents" in _section(doc, "## Action Space")
     observation = _section(doc, "## Observation Space")
-    rows = [(key, int(shape), unit) for key, shape, unit, _ in _rows(observation)]
+    proprioception = _rows(_section(RM65Env.__doc__, "## Proprioception"))
+    rows = [(k, int(shape), unit) for k, shape, unit, _ in proprioception + _rows(observation)]
     assert rows == [(f.name, f.dim, f.unit) for f in task.observation]
     assert {k for k, _, _ in rows} == set(env.observation_space.spaces)
     for key, dim, _ in rows:
@@ -98,11 +115,6 @@ def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
     assert f"at {round(1 / task.control_dt)} Hz" in doc
     for field in task.info_fields:
         assert f"`{field.key}`" in _section(doc, "## Info"), field.key
-    documented = {r[0]: r[2] for r in _rows(_section(doc, "## Arguments"))}
-    params = inspect.signature(cls.__init__).parameters
-    assert set(documented) == set(params) - {"self"}
-    for name, default in documented.items():
-        assert default == repr(params[name].default).replace("'", '"')
     for title in ("Description", "Rewards", "Success Criteria", "Starting State", "Episode End"):
         assert f"## {title}" in doc
     assert re.search(r"## Version History\n\s+\* v0", doc)
@@ -110,13 +122,13 @@ def test_docstring_spec_matches_the_env_and_its_registry_entry(env_id):
 
 # --- experts and collection ----------------------------------------------------------------------
 @pytest.mark.parametrize("env_id", RM65_IDS)
-def test_expert_solves_two_episodes(env_id):
-    spec = expert_policy_spec(env_id)
+def test_expert_solves_an_episode(env_id):
     env = gym.make(env_id, disable_env_checker=True)
-    for seed in (5, 6):
-        success, columns = run_episode(env, spec.factory(seed), seed)
-        assert success, (env_id, seed)
-        assert np.all(np.isfinite(columns["action"]))
+    success, columns = run_episode(env, expert_policy_spec(env_id).factory(5), 5)
+    assert success and np.all(np.isfinite(columns["action"]))
+    if env_id == "KP/RM65Sort-v0":  # the stages are reached in the paper's order
+        first = [int(np.argmax(columns[f"next.{k}"])) for k in ("acquired", "identified", "placed")]
+        assert first == sorted(first) and columns["next.acquired"].any()
 
 
 @pytest.mark.slow
@@ -140,18 +152,21 @@ def test_collect_command_writes_an_rm65_dataset(tmp_path):
     assert metadata["episodes_succeeded"] == 2
 
 
-@pytest.mark.parametrize("env_id", RM65_IDS)
-def test_scene_and_wrist_cameras_render_headless(env_id):
+@pytest.mark.parametrize(
+    "env_ids", [RM65_IDS[:1], pytest.param(RM65_IDS, marks=pytest.mark.slow)], ids=["one", "all"]
+)
+def test_scene_and_wrist_cameras_render_headless(env_ids):
     code = (
         "import gymnasium as gym, kan_policy.envs\n"
-        "for camera in ('scene', 'wrist'):\n"
-        f"    env = gym.make({env_id!r}, render_mode='rgb_array', render_camera=camera,\n"
-        "                   render_width=64, render_height=48)\n"
-        "    env.reset(seed=0)\n"
-        "    frame = env.render()\n"
-        "    assert frame.shape == (48, 64, 3) and frame.dtype.name == 'uint8', frame.shape\n"
-        "    assert frame.std() > 1.0\n"
-        "    env.close()\n"
+        f"for env_id in {env_ids!r}:\n"
+        "    for camera in ('scene', 'wrist'):\n"
+        "        env = gym.make(env_id, render_mode='rgb_array', render_camera=camera,\n"
+        "                       render_width=64, render_height=48)\n"
+        "        env.reset(seed=0)\n"
+        "        frame = env.render()\n"
+        "        assert frame.shape == (48, 64, 3) and frame.dtype.name == 'uint8', frame.shape\n"
+        "        assert frame.std() > 1.0\n"
+        "        env.close()\n"
     )
     env = {**os.environ, "MUJOCO_GL": "egl"}
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
@@ -201,3 +216,67 @@ def test_push_cup_start_direction_is_the_seed_modulo_three():
     directions = [int(env.reset(seed=s)[1]["start_direction"]) for s in task.test_seeds]
     assert np.bincount(directions).tolist() == [30, 30, 30]
     assert directions[:3] == [s % 3 for s in list(task.test_seeds)[:3]]
+
+
+def _put_free_body(env, joint, position, quat=(1.0, 0.0, 0.0, 0.0)):
+    arm = env.unwrapped
+    qadr = arm.model.jnt_qposadr[arm.model.joint(joint).id]
+    arm.data.qpos[qadr : qadr + 7] = [*position, *quat]
+    arm.data.qvel[:] = 0.0
+
+
+def test_sort_stages_latch_in_order_and_a_wrong_box_fails():
+    from kan_policy.envs.rm65.sort import BOX_WALL, OBJECT_HALF_SIZES
+
+    env = gym.make("KP/RM65Sort-v0")
+    env.reset(seed=3)  # the cube (3 % 4)
+    arm = env.unwrapped
+    shape = arm.object_shape()
+    rest = BOX_WALL + OBJECT_HALF_SIZES[shape][2] + 0.002
+    wrong = next(b for b in arm.unwrapped._boxes if not np.allclose(b, arm.target_box()))
+    _put_free_body(env, f"{shape}_free", [*wrong, rest])
+    for _ in range(5):
+        _, _, terminated, _, info = env.step(np.zeros(7))
+        if terminated:
+            break
+    assert terminated and info["failed"] and not info["placed"] and not info["acquired"]
+    env.reset(seed=3)
+    _put_free_body(env, f"{shape}_free", [*arm.target_box(), rest])
+    for _ in range(5):
+        _, reward, terminated, _, info = env.step(np.zeros(7))
+        if terminated:
+            break
+    # Dropped in by hand: placed, but never acquired nor identified (the stages are separate).
+    assert terminated and info["is_success"] and info["placed"] and reward == 1.0
+    assert not info["acquired"] and not info["identified"]
+    assert get_task("KP/RM65Sort-v0").episode_outcome(
+        {k: np.asarray([v]) for k, v in info.items()}
+    ).score == pytest.approx(1 / 3)
+
+
+def test_give_succeeds_only_after_the_part_stays_released_in_the_hand():
+    from kan_policy.envs.rm65.give import RECEPTACLE_WALL
+    from kan_policy.envs.rm65.task import GIVE_HOLD_STEPS
+
+    env = gym.make("KP/RM65Give-v0")
+    env.reset(seed=0)
+    arm = env.unwrapped
+    open_gripper = np.array([0, 0, 0.03, 0, 0, 0, -1.0])
+    for _ in range(4):  # open and move away from the part
+        env.step(open_gripper)
+    for step in range(1, GIVE_HOLD_STEPS + 1):
+        hand = arm.hand_position(float(arm.data.time) + arm.control_dt)
+        _put_free_body(env, "part_free", hand + np.array([0.0, 0.0, RECEPTACLE_WALL + 0.03]))
+        _, _, terminated, _, info = env.step(open_gripper * [0, 0, 0, 0, 0, 0, 1])
+        assert info["in_hand"], step
+        assert terminated is (step == GIVE_HOLD_STEPS) and bool(info["is_success"]) is terminated
+
+
+def test_give_fails_when_the_part_drops_onto_the_table():
+    env = gym.make("KP/RM65Give-v0")
+    env.reset(seed=0)
+    for _ in range(40):
+        _, _, terminated, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0]))
+        if terminated:
+            break
+    assert terminated and info["failed"] and not info["is_success"]

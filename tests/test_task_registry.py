@@ -39,6 +39,18 @@ def test_entry_matches_its_env(env_id):
         assert resolve(task.plot.goal)().shape[-1] == 2
 
 
+@pytest.mark.parametrize("env_id", registered_tasks())
+def test_torchrl_rollouts_keep_every_info_field(env_id):
+    # An info key named like a dict observation entry was deleted with it by CatTensors.
+    from kan_policy.envs import make_env
+
+    task = get_task(env_id)
+    rollout = make_env(env_id, seed=task.test_start_seed).rollout(2)
+    for field in task.info_fields:
+        assert ("next", field.key) in rollout.keys(True), field.key
+        assert rollout["next", field.key].shape[1:] == field.shape, field.key
+
+
 def test_pusht_entries_hold_diffusion_policys_values():
     for env_id in ("KP/PushT-v0", "KP/PushTKeypoints-v0"):
         task = get_task(env_id)

@@ -45,8 +45,46 @@ def home_joint_angles(ik: DifferentialIK) -> np.ndarray:
 
 
 class RM65Env(gym.Env, EzPickle):
-    """Base of the RM65 tasks (see a task's docstring for the spec; this one is not registered).
+    r"""Base of the RM65 tasks: what they share (a task's own docstring is the rest of its spec).
 
+    ## Action Space
+    `Box(low, high, (7,), float32)`: a TCP pose increment per control step and a gripper command,
+    the interface of a real RM65 driver (TCP delta pose + gripper at 10/20 Hz). The increment
+    applies to the commanded TCP pose (the pose of the current joint command, which the stiff
+    servos track within millimetres); the target position is clipped to the workspace box
+    x 0.1-0.7, y -0.45-0.45, z 0.015-0.6 m and converted to joint targets by damped least
+    squares within the official joint ranges. Out-of-box values are clipped to the box; a joint
+    step beyond the official joint speed limits is scaled down (its direction kept); both are
+    reported in `info["action_clipped"]`. NaN/inf or a shape other than (7,) raise
+    `ValueError`; stepping before `reset` or after the episode ended raises
+    `gymnasium.error.ResetNeeded`. An unreachable target leaves the arm at the closest pose the
+    solver finds, never NaN.
+
+    | Num | Action                          | Min   | Max  | Type (Unit) |
+    |-----|---------------------------------|-------|------|-------------|
+    | 0-2 | TCP translation x, y, z         | -0.03 | 0.03 | position (m) |
+    | 3-5 | TCP rotation vector (base axes) | -0.2  | 0.2  | angle (rad) |
+    | 6   | gripper: -1 open .. +1 closed   | -1    | 1    | command (1) |
+
+    ## Proprioception
+    The first entries of every task's observation (float64 boxes):
+
+    | Key           | Shape | Unit | Meaning |
+    |---------------|-------|------|---------|
+    | joint_pos     | 6     | rad  | joint angles (MDH zero) |
+    | tcp_pos       | 3     | m    | TCP position |
+    | tcp_quat      | 4     | 1    | TCP orientation (w, x, y, z), w >= 0 |
+    | gripper_width | 1     | m    | distance between the finger pads |
+
+    ## Arguments
+    | Parameter     | Type        | Default | Description |
+    |---------------|-------------|---------|-------------|
+    | render_mode   | str or None | None    | None or "rgb_array" |
+    | render_camera | str         | "scene" | "scene" (fixed) or "wrist" camera |
+    | render_width  | int         | 320     | rendered image width (px) |
+    | render_height | int         | 240     | rendered image height (px) |
+
+    As in Gymnasium's MuJoCo envs, `model` and `data` are the scene's `MjModel`/`MjData`.
     Subclasses set ``control_hz`` and implement `_objects_xml`, `_task_spaces`,
     `_place_objects`, `_task_observation`, `_task_info` and `_evaluate`.
     """
@@ -165,7 +203,7 @@ class RM65Env(gym.Env, EzPickle):
 
     def _info(self, success: bool, clipped: bool) -> dict[str, Any]:
         return {
-            "tcp_pos": self.tcp_pose()[0],
+            "tcp_position": self.tcp_pose()[0],
             "is_success": np.bool_(success),
             "action_clipped": np.bool_(clipped),
             **self._task_info(),
@@ -222,7 +260,7 @@ class RM65Env(gym.Env, EzPickle):
         for fraction in np.arange(1, self._n_substeps + 1) / self._n_substeps:
             self.data.ctrl[:N_JOINTS] = start + fraction * (command.target - start)
             self._physics_step()
-        success, failure = self._evaluate()
+        success, failure = (bool(flag) for flag in self._evaluate())
         self._needs_reset = success or failure
         info = self._info(success, clipped or command.speed_clipped)
         return self._observation(), float(success), success or failure, False, info

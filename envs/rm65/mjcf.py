@@ -46,7 +46,8 @@ _FINGER_HALF = (0.012, 0.006, 0.045)  # m: pad half sizes (x, y = thickness, z =
 _FINGER_BASE = 2 * _PALM_HALF[2] + 0.005  # m beyond the flange, where the fingers start
 
 
-def _fmt(values: np.ndarray | tuple[float, ...]) -> str:
+def fmt(values: np.ndarray | tuple[float, ...]) -> str:
+    """Numbers as an MJCF attribute value."""
     return " ".join(f"{float(v):.12g}" for v in values)
 
 
@@ -86,7 +87,7 @@ def _link_body(row: int, inner: str) -> str:
     )
     if np.linalg.norm(tip) > 1e-9:
         link = (
-            f'<geom name="link{i}_link" class="arm" type="capsule" fromto="0 0 0 {_fmt(tip)}" '
+            f'<geom name="link{i}_link" class="arm" type="capsule" fromto="0 0 0 {fmt(tip)}" '
             f'size="{radius * 0.9}" mass="{mass}" rgba="0.92 0.92 0.94 1"/>'
         )
         housing += ' mass="0"/>'
@@ -95,7 +96,7 @@ def _link_body(row: int, inner: str) -> str:
         housing += f' mass="{mass}"/>'
     limit = JOINT_LIMITS[row]
     return (
-        f'<body name="link{i}" pos="{_fmt(pos)}" quat="{_fmt(quat)}" gravcomp="1">'
+        f'<body name="link{i}" pos="{fmt(pos)}" quat="{fmt(quat)}" gravcomp="1">'
         f'<joint name="joint{i}" type="hinge" axis="0 0 1" range="{-limit:.12g} {limit:.12g}" '
         f'armature="{_ARMATURE}" damping="0.5"/>'
         f"{housing}{link}{inner}</body>"
@@ -204,3 +205,32 @@ def scene_xml(objects: str = "", assets: str = "", extra: str = "") -> str:
   {extra}
 </mujoco>
 """
+
+
+def open_box_xml(name: str, inner_half: float, height: float, wall: float, rgba: str) -> str:
+    """Geoms of an open-top square box (floor + four walls), for a body at the box's floor centre.
+
+    Args:
+        name: Prefix of the geom names.
+        inner_half: Half the inner side length, m.
+        height: Wall height above the floor's top, m.
+        wall: Wall and floor thickness, m.
+        rgba: Colour.
+    """
+    h, o = height / 2, inner_half + wall / 2
+    span = inner_half + wall
+    walls = (
+        (f"{o} 0 {h}", f"{wall / 2} {span} {h}"),
+        (f"{-o} 0 {h}", f"{wall / 2} {span} {h}"),
+        (f"0 {o} {h}", f"{span} {wall / 2} {h}"),
+        (f"0 {-o} {h}", f"{span} {wall / 2} {h}"),
+    )
+    geoms = [
+        f'<geom name="{name}_floor" type="box" size="{span} {span} {wall / 2}" '
+        f'pos="0 0 {-wall / 2}" rgba="{rgba}"/>'
+    ]
+    geoms += [
+        f'<geom name="{name}_wall{i}" type="box" size="{size}" pos="{pos}" rgba="{rgba}"/>'
+        for i, (pos, size) in enumerate(walls)
+    ]
+    return "".join(geoms)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kan_policy.envs.rm65.arm_env import MAX_TRANSLATION_STEP, RM65Env
+from kan_policy.envs.rm65.arm_env import MAX_TRANSLATION_STEP, TOOL_DOWN, RM65Env
 from kan_policy.envs.rm65.controller import rotation_vector
 
 
@@ -25,6 +25,17 @@ def move_steps(start: np.ndarray, end: np.ndarray, speed: float, control_dt: flo
     distance = float(np.linalg.norm(np.asarray(end) - np.asarray(start)))
     peak_limited = 1.875 * distance / (0.9 * MAX_TRANSLATION_STEP)
     return max(2, int(np.ceil(max(distance / (speed * control_dt), peak_limited))))
+
+
+def tool_down(yaw: float) -> np.ndarray:
+    """The tool-down rotation (3, 3) turned by ``yaw`` rad about the base z axis."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ TOOL_DOWN
+
+
+def tool_yaw(rotation: np.ndarray) -> float:
+    """The yaw (rad) of a tool-down rotation (3, 3), the inverse of `tool_down`."""
+    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
 
 
 def action_towards(

@@ -37,26 +37,14 @@ class RM65PushCupEnv(RM65Env):
     y left, z up, origin at the robot base on the table top (z = 0).
 
     ## Action Space
-    `Box(low, high, (7,), float32)`: a TCP pose increment per control step and a gripper command,
-    the interface of a real RM65 driver. Out-of-box values are clipped to the box;
-    a joint step beyond the official joint speed limits is scaled down; both are reported in
-    `info["action_clipped"]`. NaN/inf or a shape other than (7,) raise `ValueError`.
-
-    | Num | Action                          | Min   | Max  | Type (Unit) |
-    |-----|---------------------------------|-------|------|-------------|
-    | 0-2 | TCP translation x, y, z         | -0.03 | 0.03 | position (m) |
-    | 3-5 | TCP rotation vector (base axes) | -0.2  | 0.2  | angle (rad) |
-    | 6   | gripper: -1 open .. +1 closed   | -1    | 1    | command (1) |
+    `Box(low, high, (7,), float32)`: TCP delta pose + gripper, as `RM65Env` documents.
 
     ## Observation Space
-    `Dict` of float64 boxes (flattened in this order by the task registry, 23 entries):
+    `Dict` of float64 boxes (flattened in this order by the task registry
+    after `RM65Env`'s proprioception, 23 entries):
 
     | Key           | Shape | Unit | Meaning |
     |---------------|-------|------|---------|
-    | joint_pos     | 6     | rad  | joint angles (MDH zero) |
-    | tcp_pos       | 3     | m    | TCP position |
-    | tcp_quat      | 4     | 1    | TCP orientation (w, x, y, z), w >= 0 |
-    | gripper_width | 1     | m    | distance between the finger pads |
     | cup_pos       | 3     | m    | cup centre |
     | cup_quat      | 4     | 1    | cup orientation (w, x, y, z), w >= 0 |
     | target_pos    | 2     | m    | target area centre (x, y) |
@@ -69,7 +57,7 @@ class RM65PushCupEnv(RM65Env):
     ``|cup - target| + 0.035 <= 0.07`` m on both x and y; `info["is_success"]`.
 
     ## Info
-    `tcp_pos` ((3,) m), `is_success`, `action_clipped` (bools), `cup_pos` ((3,) m),
+    `tcp_position` ((3,) m), `is_success`, `action_clipped` (bools), `cup_position` ((3,) m),
     `failed` (bool: tipped over or off the table), `start_direction` (int64: 0 front-left,
     1 front-right, 2 front of the target).
 
@@ -89,12 +77,7 @@ class RM65PushCupEnv(RM65Env):
     Never by the env; `gym.make` adds `TimeLimit(300)` (30 s at 10 Hz).
 
     ## Arguments
-    | Parameter     | Type        | Default | Description |
-    |---------------|-------------|---------|-------------|
-    | render_mode   | str or None | None    | None or "rgb_array" |
-    | render_camera | str         | "scene" | "scene" (fixed) or "wrist" camera |
-    | render_width  | int         | 320     | rendered image width (px) |
-    | render_height | int         | 240     | rendered image height (px) |
+    Those of `RM65Env` (rendering only).
 
     ## Version History
     * v0: initial version.
@@ -154,7 +137,7 @@ class RM65PushCupEnv(RM65Env):
 
     def _task_info(self) -> dict[str, Any]:
         return {
-            "cup_pos": self._cup_pose()[0],
+            "cup_position": self._cup_pose()[0],
             "failed": np.bool_(self._failed()),
             "start_direction": np.int64(self._direction),
         }
