@@ -1,9 +1,9 @@
 """Property-based fuzz of every registered ``KP/*`` env: random seeds, in- and out-of-space actions.
 
 Invariants: finite observations inside ``observation_space``, every ``info`` with the keys of
-the reset's ``info``, and determinism under the same seed. The default run is sized to take
-seconds; ``-m slow`` runs a larger profile. New env families get the fuzz by being registered
-under ``KP/``.
+the reset's ``info``, and determinism under the same seed (whatever the env ran before). The
+default run is sized to take seconds; ``-m slow`` runs a larger profile. New env families get
+the fuzz by being registered under ``KP/``.
 """
 
 from __future__ import annotations
@@ -14,8 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import kan_policy.envs  # noqa: F401  (registers the ids)
-from kan_policy.envs import get_task
+from kan_policy.envs import get_task  # registers the ids
 from kan_policy.envs.seeding import SEED_LIMIT
 from kan_policy.envs.task_registry import flatten_observation
 
@@ -23,6 +22,11 @@ from kan_policy.envs.task_registry import flatten_observation
 def fuzzed_env_ids() -> list[str]:
     """Every env id registered under the ``KP/`` namespace (the suite's task list)."""
     return sorted(env_id for env_id in gym.registry if env_id.startswith("KP/"))
+
+
+def _flat(env: gym.Env, obs) -> np.ndarray:
+    """The observation as the flat vector of its task's layout (a dict observation too)."""
+    return flatten_observation(get_task(env.spec.id), obs)
 
 
 def _actions(space: gym.spaces.Box, n: int):
@@ -36,34 +40,29 @@ def _actions(space: gym.spaces.Box, n: int):
     return st.lists(st.lists(value, min_size=space.shape[0], max_size=space.shape[0]), max_size=n)
 
 
-def _assert_valid(env: gym.Env, obs, context) -> None:
-    flat = flatten_observation(get_task(env.spec.id), obs)
-    assert obs in env.observation_space and np.isfinite(flat).all(), (obs, context)
-
-
 def _rollout(env: gym.Env, seed: int, actions: list[list[float]]) -> list[np.ndarray]:
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
-    observations = [obs]
+    observations = [_flat(env, obs)]
     for action in actions:
-        _assert_valid(env, obs, action)
+        assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), (obs, action)
         assert set(info) >= keys, set(info)
         obs, _, terminated, truncated, info = env.step(np.asarray(action))
-        observations.append(obs)
+        observations.append(_flat(env, obs))
         if terminated or truncated:
             obs, info = env.reset()
-    _assert_valid(env, obs, "last")
-    return [flatten_observation(get_task(env.spec.id), o) for o in observations]
+    assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), obs
+    return observations
 
 
 def _fuzz(env_id: str, examples: int, steps: int) -> None:
-    # One env for all rollouts: a seeded reset must not depend on what ran before it.
     env = gym.make(env_id)
 
     @settings(max_examples=examples, deadline=None, suppress_health_check=list(HealthCheck))
     @given(seed=st.integers(0, SEED_LIMIT - 1), actions=_actions(env.action_space, steps))
     def check(seed, actions):
+        # The same env twice: a seeded reset must not depend on the episodes before it.
         first = _rollout(env, seed, actions)
         again = _rollout(env, seed, actions)
         for a, b in zip(first, again, strict=True):
@@ -77,7 +76,7 @@ def _fuzz(env_id: str, examples: int, steps: int) -> None:
 
 @pytest.mark.parametrize("env_id", fuzzed_env_ids())
 def test_fuzzed_rollouts_keep_the_env_invariants(env_id):
-    _fuzz(env_id, examples=10, steps=20)
+    _fuzz(env_id, examples=15, steps=30)
 
 
 @pytest.mark.slow
@@ -90,13 +89,11 @@ def test_fuzzed_rollouts_keep_the_env_invariants_long(env_id):
 def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
-    signs = np.where(np.arange(env.action_space.shape[0]) % 2 == 0, 1.0, -1.0)
-    obs, *_ = env.step(signs * 1e308)
-    _assert_valid(env, obs, "huge action")
-    env.close()
+    obs, *_ = env.step(np.resize([1e308, -1e308], env.action_space.shape))
+    assert np.isfinite(_flat(env, obs)).all() and obs in env.observation_space
 
 
-@pytest.mark.parametrize("env_id", [e for e in fuzzed_env_ids() if get_task(e).family == "pusht"])
+@pytest.mark.parametrize("env_id", [i for i in fuzzed_env_ids() if get_task(i).family == "pusht"])
 def test_corner_targets_and_pushes_do_not_push_the_t_out_of_the_space(env_id):
     # The probe that found the escape: alternating corner targets and pushes at the block
     # (88 of 100 such episodes left the space before the T was held inside it).
