@@ -26,7 +26,6 @@ from kan_policy.envs.robomimic.waypoints import (
     Phase,
     WaypointTracker,
     nearest_symmetric_yaw,
-    quat_xyzw,
     yaw_rotation,
 )
 
@@ -54,6 +53,13 @@ def _heading(rotation: Rotation) -> float:
     return float(np.arctan2(x_axis[1], x_axis[0]))
 
 
+def _eef_pose(robosuite_env: Any) -> tuple[np.ndarray, Rotation]:
+    """Position (3,) m and orientation of the grip site."""
+    site = robosuite_env.robots[0].eef_site_id["right"]
+    data = robosuite_env.sim.data
+    return np.array(data.site_xpos[site]), Rotation.from_matrix(data.site_xmat[site].reshape(3, 3))
+
+
 class _ScriptedExpert:
     """Shared reset/act of the experts: build the plan at reset, track it every step."""
 
@@ -72,8 +78,10 @@ class _ScriptedExpert:
         """The action ``(7,)`` for ``obs`` (the env's dict observation)."""
         if self._tracker is None:
             raise RuntimeError(f"{type(self).__name__}.act called before reset(env)")
-        rotation = quat_xyzw(obs["robot0_eef_quat"])
-        return self._tracker.act(obs["robot0_eef_pos"], rotation, env.unwrapped.robosuite_env)
+        robosuite_env = env.unwrapped.robosuite_env
+        # The grip site's frame, which the OSC controls (`robot0_eef_quat` is a frame turned by
+        # π/2 about the gripper's axis: mixing the two would turn the gripper by π/2).
+        return self._tracker.act(obs["robot0_eef_pos"], _eef_pose(robosuite_env)[1], robosuite_env)
 
     def plan(self, robosuite_env: Any, start: Rotation) -> list[Phase]:
         """The episode's phases; ``start`` is the gripper's orientation at reset."""
@@ -160,9 +168,3 @@ class CanExpert(_ScriptedExpert):
             Phase("release", in_bin, self._duration(0.3), OPEN),
             Phase("withdraw", withdrawn, self._duration(0.8), OPEN),
         ]
-
-
-def _eef_pose(robosuite_env: Any) -> tuple[np.ndarray, Rotation]:
-    site = robosuite_env.robots[0].eef_site_id["right"]
-    data = robosuite_env.sim.data
-    return np.array(data.site_xpos[site]), Rotation.from_matrix(data.site_xmat[site].reshape(3, 3))

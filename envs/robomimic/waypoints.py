@@ -69,11 +69,6 @@ def nearest_symmetric_yaw(yaw: float, reference: float, period: float) -> float:
     return yaw + period * np.round((reference - yaw) / period)
 
 
-def quat_xyzw(quaternion: np.ndarray) -> Rotation:
-    """A rotation from an (x, y, z, w) quaternion (robosuite's observation convention)."""
-    return Rotation.from_quat(np.asarray(quaternion, dtype=np.float64))
-
-
 class WaypointTracker:
     """Runs a sequence of phases and turns the reference pose into OSC_POSE delta actions."""
 

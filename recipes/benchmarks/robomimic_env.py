@@ -26,31 +26,33 @@ from kan_policy.envs import get_task
 from kan_policy.envs.robomimic.env import make_robosuite_env, robosuite_kwargs
 from kan_policy.envs.task_registry import resolve
 
-ROUNDS = 3
+ROUNDS = 5
 
 
 def step_rates(env_id: str, n_steps: int, seed: int = 0) -> dict[str, float]:
-    """Steps per second of raw robosuite and of the Gymnasium env (best of the rounds)."""
+    """Steps per second of raw robosuite and of the Gymnasium env (medians of the rounds)."""
     env = gym.make(env_id, max_episode_steps=None, disable_env_checker=True)
     raw = make_robosuite_env(**robosuite_kwargs(env.unwrapped.task.env_name))
     actions = np.random.default_rng(seed).uniform(-1, 1, size=(n_steps, 7)).astype(np.float32)
     rates: dict[str, list[float]] = {"raw": [], "wrapped": []}
-    for _ in range(ROUNDS):
-        raw.reset()
-        start = time.perf_counter()
-        for action in actions:
-            raw.step(action)
-        rates["raw"].append(n_steps / (time.perf_counter() - start))
-        env.reset(seed=seed)
-        start = time.perf_counter()
-        for action in actions:
-            env.step(action)
-        rates["wrapped"].append(n_steps / (time.perf_counter() - start))
+    for round_index in range(ROUNDS):
+        order = ("raw", "wrapped") if round_index % 2 == 0 else ("wrapped", "raw")
+        for name in order:
+            if name == "raw":
+                raw.reset()
+                step = raw.step
+            else:
+                env.reset(seed=seed)
+                step = env.step
+            start = time.perf_counter()
+            for action in actions:
+                step(action)
+            rates[name].append(n_steps / (time.perf_counter() - start))
     env.close()
     raw.close()
-    best = {name: max(values) for name, values in rates.items()}
-    best["overhead_percent"] = 100.0 * (best["raw"] / best["wrapped"] - 1.0)
-    return best
+    medians = {name: float(np.median(values)) for name, values in rates.items()}
+    medians["overhead_percent"] = 100.0 * (medians["raw"] / medians["wrapped"] - 1.0)
+    return medians
 
 
 def expert_success(env_id: str, episodes: int, start_seed: int) -> dict[str, float]:
