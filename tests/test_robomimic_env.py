@@ -60,7 +60,10 @@ def test_importing_the_suite_does_not_import_robosuite():
     assert out.stdout.split() == ["False", "False"]
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
+# One id in the default run (the three share the class); all under -m slow (~3 s each).
+@pytest.mark.parametrize(
+    "env_id", [ENV_IDS[0], *(pytest.param(e, marks=pytest.mark.slow) for e in ENV_IDS[1:])]
+)
 def test_gymnasium_check_env(env_id):
     env = gym.make(env_id, disable_env_checker=True)
     try:
