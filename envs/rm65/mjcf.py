@@ -35,6 +35,10 @@ GRIPPER_FORCE = 40.0  # N
 TABLE_HEIGHT = 0.75  # m, the table top is the world's z = 0 and the floor is this far below
 #: Table top extent in the base frame, m: x_min, x_max, y_min, y_max.
 TABLE_EXTENT = (-0.25, 0.85, -0.6, 0.6)
+_SCENE_CAMERA = np.array([1.1, -0.9, 0.95])  # m: front right of the robot, looking at the table
+_SCENE_TARGET = np.array([0.2, 0.0, 0.12])
+_WRIST_CAMERA = np.array([-0.07, 0.0, 0.06])  # m, gripper frame: beside the palm
+_WRIST_TARGET = np.array([0.0, 0.0, 0.25])
 _SERVO_KP = np.array([1500.0, 1500.0, 800.0, 300.0, 300.0, 200.0])  # N m / rad
 _SERVO_DAMPING_RATIO = 1.0
 _ARMATURE = 0.1  # kg m^2, joint-side motor inertia (stabilises the stiff servo at 2 ms)
@@ -49,6 +53,14 @@ _FINGER_BASE = 2 * _PALM_HALF[2] + 0.005  # m beyond the flange, where the finge
 def fmt(values: np.ndarray | tuple[float, ...]) -> str:
     """Numbers as an MJCF attribute value."""
     return " ".join(f"{float(v):.12g}" for v in values)
+
+
+def _look_at(position: np.ndarray, target: np.ndarray, up: tuple = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """MJCF ``xyaxes`` (6,) of a camera at ``position`` looking at ``target``, ``up`` upwards."""
+    forward = (target - position) / np.linalg.norm(target - position)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    return np.concatenate([right, np.cross(right, forward)])
 
 
 def _quat_rot_x_then_z(alpha: float, theta: float) -> np.ndarray:
@@ -122,7 +134,8 @@ def _gripper() -> str:
         f'<geom name="palm" class="arm" type="box" size="{px} {py} {pz}" pos="0 0 {pz + 0.005}" '
         f'mass="{_PALM_MASS}" rgba="0.2 0.2 0.22 1"/>'
         f'<site name="tcp" pos="0 0 {TCP_OFFSET}" size="0.006" rgba="0 1 0 1"/>'
-        f'<camera name="wrist" pos="-0.07 0 0.02" xyaxes="0 -1 0 -0.5 0 0.87" fovy="75"/>'
+        f'<camera name="wrist" pos="{fmt(_WRIST_CAMERA)}" '
+        f'xyaxes="{fmt(_look_at(_WRIST_CAMERA, _WRIST_TARGET, up=(-1.0, 0.0, 0.0)))}" fovy="80"/>'
         f"{finger('left_finger', 1)}{finger('right_finger', -1)}</body>"
     )
 
@@ -193,7 +206,8 @@ def scene_xml(objects: str = "", assets: str = "", extra: str = "") -> str:
     <geom name="floor" type="plane" size="3 3 0.1" pos="0 0 {-TABLE_HEIGHT}" material="floor"/>
     <geom name="table" type="box" size="{half[0]} {half[1]} 0.025"
       pos="{center[0]} {center[1]} -0.025" rgba="0.62 0.5 0.38 1"/>
-    <camera name="scene" pos="1.25 0 0.85" xyaxes="0 1 0 -0.6 0 0.8" fovy="50"/>
+    <camera name="scene" pos="{fmt(_SCENE_CAMERA)}" fovy="45"
+      xyaxes="{fmt(_look_at(_SCENE_CAMERA, _SCENE_TARGET))}"/>
     {arm_xml()}
     {objects}
   </worldbody>

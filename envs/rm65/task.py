@@ -38,7 +38,7 @@ SORT_STAGES = ("acquired", "identified", "placed")
 GIVE_ENV_ID = "KP/RM65Give-v0"
 GIVE_CONTROL_HZ = 20  # the paper's Give runs at 20 Hz
 GIVE_MAX_STEPS = 600  # 30 s
-GIVE_TEST_EPISODES = 20  # the paper's Give tests (50 for tighter intervals: test_episodes=50)
+GIVE_TEST_EPISODES = 20  # the paper's Give tests (eval.episodes=50: the 50-test option)
 GIVE_HOLD_STEPS = 5  # control steps the released part must stay in the hand's receptacle
 TEST_START_SEED = 100000
 
