@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor, nn
 
+from kan_policy.agents.chunk_config import check_last_dim, check_obs_history, sampling_generator
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
@@ -88,17 +89,13 @@ class DiffusionPolicy(nn.Module):
             observation: ``(N, Do)`` observations in env units.
             action: ``(N, A)`` actions in env units.
         """
-        self._check_last_dim("observation", observation, self.config.obs_dim)
-        self._check_last_dim("action", action, self.config.action_dim)
+        check_last_dim("observation", observation, self.config.obs_dim)
+        check_last_dim("action", action, self.config.action_dim)
         self.normalizer.fit({OBSERVATION: observation, ACTION: action})
 
     def set_sampling_seed(self, seed: int | None) -> None:
         """Seed the sampling noise (``None``: draw from the global RNG)."""
-        if seed is None:
-            self.generator = None
-            return
-        device = next(self.parameters()).device
-        self.generator = torch.Generator(device=device).manual_seed(int(seed))
+        self.generator = sampling_generator(self, seed)
 
     def make_loss(
         self, *, generator: torch.Generator | None, mask_padding: bool
@@ -139,11 +136,6 @@ class DiffusionPolicy(nn.Module):
             )
         self.config = dataclasses.replace(self.config, **overrides)
 
-    @staticmethod
-    def _check_last_dim(name: str, x: Tensor, size: int) -> None:
-        if x.shape[-1] != size:
-            raise ValueError(f"{name} must have last dimension {size}, got shape {tuple(x.shape)}")
-
     def denoise(self, noisy_action: Tensor, timestep: Tensor, nobs: Tensor) -> Tensor:
         """Denoiser output for normalized noisy chunks (noise, x0 or v: ``config.prediction_type``).
 
@@ -169,13 +161,7 @@ class DiffusionPolicy(nn.Module):
             ``action_chunk = action_pred[..., To-1 : To-1+Ta, :]`` is what gets executed.
         """
         cfg = self.config
-        if obs_history.shape[-2:] != (cfg.n_obs_steps, cfg.obs_dim):
-            raise ValueError(
-                f"obs_history must have shape (*B, {cfg.n_obs_steps}, {cfg.obs_dim}), got "
-                f"{tuple(obs_history.shape)}"
-            )
-        if not torch.isfinite(obs_history).all():
-            raise ValueError("obs_history contains NaN or inf")
+        check_obs_history(cfg, obs_history)
         if ACTION not in self.normalizer:
             raise RuntimeError("the normalizer is not fitted: call fit_normalizer or load a state")
         batch_shape = obs_history.shape[:-2]

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from kan_policy.agents.chunk_config import check_chunk_sizes, config_from_dict
 from kan_policy.agents.noise_scheduler import PREDICTION_TYPES, SAMPLERS
 
 
@@ -47,20 +48,7 @@ class DiffusionPolicyConfig:
     env_id: str | None = None
 
     def __post_init__(self) -> None:
-        for name in ("obs_dim", "action_dim", "horizon", "n_obs_steps", "n_action_steps"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if self.n_obs_steps > self.horizon:
-            raise ValueError(
-                f"n_obs_steps ({self.n_obs_steps}) must be <= horizon ({self.horizon})"
-            )
-        max_action_steps = self.horizon - self.n_obs_steps + 1
-        if self.n_action_steps > max_action_steps:
-            raise ValueError(
-                f"n_action_steps ({self.n_action_steps}) must be <= horizon - n_obs_steps + 1 "
-                f"= {max_action_steps}"
-            )
+        check_chunk_sizes(self)
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.prediction_type not in PREDICTION_TYPES:
@@ -86,8 +74,4 @@ class DiffusionPolicyConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> DiffusionPolicyConfig:
         """Inverse of :meth:`to_dict`; unknown keys are an error."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown policy config keys {unknown}; valid keys: {sorted(known)}")
-        return cls(**data)
+        return config_from_dict(cls, data)

@@ -93,3 +93,9 @@ register_policy_type(
     "kan_policy.agents.policy_config.DiffusionPolicyConfig",
     "kan_policy.agents.diffusion_policy.DiffusionPolicy",
 )
+register_policy_type(
+    "bet", "kan_policy.agents.bet_config.BETPolicyConfig", "kan_policy.agents.bet_policy.BETPolicy"
+)
+register_policy_type(
+    "ibc", "kan_policy.agents.ibc_config.IBCPolicyConfig", "kan_policy.agents.ibc_policy.IBCPolicy"
+)

@@ -23,8 +23,8 @@ class Variant:
         config: Training config file stem in ``kan_policy/agents/training/configs`` (a variant
             that trains like another shares its file; ``model.name`` is set to ``name``).
         baseline: Name of the variant it is compared against (``None``: it is a baseline).
-        paper_table: The paper's table it appears in (``"I"`` main comparison, ``"III"``
-            module ablation).
+        paper_table: The paper's table it appears in (``"I"`` main comparison, ``"II"`` Group-KAN
+            on other policy families, ``"III"`` module ablation).
     """
 
     name: str
@@ -44,6 +44,10 @@ VARIANTS: dict[str, Variant] = {
         Variant("kp_t", "KP-T", "diffusion", "kp_t_offline", "dp_t", "I"),
         Variant("dp_c_groupkan", "DP-C+Group-KAN", "diffusion", "dp_c_offline", "dp_c", "III"),
         Variant("dp_t_kanlinear", "DP-T+KANLinear", "diffusion", "dp_t_offline", "dp_t", "III"),
+        Variant("bet", "BET", "bet", "bet_offline", None, "II"),
+        Variant("bet_groupkan", "BET+Group-KAN", "bet", "bet_offline", "bet", "II"),
+        Variant("ibc", "IBC", "ibc", "ibc_offline", None, "II"),
+        Variant("ibc_groupkan", "IBC+Group-KAN", "ibc", "ibc_offline", "ibc", "II"),
     )
 }
 

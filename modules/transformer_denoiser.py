@@ -106,7 +106,7 @@ class TransformerDenoiser(nn.Module):
             self.memory_mask = None
         self.ln_f = nn.LayerNorm(n_emb)
         self.head = (head_builder or nn.Linear)(n_emb, action_dim)
-        self.apply(_init_weights)
+        self.apply(init_transformer_weights)
         nn.init.normal_(self.pos_emb, std=0.02)
         nn.init.normal_(self.cond_pos_emb, std=0.02)
 
@@ -163,19 +163,7 @@ class TransformerDenoiser(nn.Module):
             ``[{"params": decayed, "weight_decay": weight_decay},
             {"params": others, "weight_decay": 0.0}]``.
         """
-        decayed: dict[int, nn.Parameter] = {}
-        for module in self.modules():
-            for name, param in module.named_parameters(recurse=False):
-                if (
-                    isinstance(module, (nn.Linear, nn.MultiheadAttention))
-                    and name.endswith("weight")
-                ) or (isinstance(module, KANLinear) and name in _KAN_LINEAR_DECAYED):
-                    decayed[id(param)] = param
-        others = [p for p in self.parameters() if id(p) not in decayed]
-        return [
-            {"params": list(decayed.values()), "weight_decay": weight_decay},
-            {"params": others, "weight_decay": 0.0},
-        ]
+        return transformer_optim_groups(self, weight_decay)
 
 
 def _additive_mask(blocked: torch.Tensor) -> torch.Tensor:
@@ -183,7 +171,7 @@ def _additive_mask(blocked: torch.Tensor) -> torch.Tensor:
     return torch.zeros(blocked.shape).masked_fill(blocked, float("-inf"))
 
 
-def _init_weights(module: nn.Module) -> None:
+def init_transformer_weights(module: nn.Module) -> None:
     """Diffusion Policy's ``TransformerForDiffusion._init_weights`` for the layer types it knows."""
     if isinstance(module, (nn.Linear, nn.Embedding)):
         nn.init.normal_(module.weight, mean=0.0, std=0.02)
@@ -201,3 +189,29 @@ def _init_weights(module: nn.Module) -> None:
     elif isinstance(module, nn.LayerNorm):
         nn.init.ones_(module.weight)
         nn.init.zeros_(module.bias)
+
+
+def transformer_optim_groups(module: nn.Module, weight_decay: float) -> list[dict]:
+    """Diffusion Policy's (and minGPT's) decay / no-decay split of a transformer's parameters.
+
+    Decayed: weights of ``nn.Linear`` and ``nn.MultiheadAttention`` and the base/spline weights of
+    ``KANLinear`` layers. Not decayed: everything else (biases, LayerNorm weights, positional
+    embeddings, KANLinear spline scalers, rational coefficients). Every trainable parameter lands in
+    exactly one group.
+
+    Returns:
+        ``[{"params": decayed, "weight_decay": weight_decay},
+        {"params": others, "weight_decay": 0.0}]``.
+    """
+    decayed: dict[int, nn.Parameter] = {}
+    for sub in module.modules():
+        for name, param in sub.named_parameters(recurse=False):
+            if (
+                isinstance(sub, (nn.Linear, nn.MultiheadAttention)) and name.endswith("weight")
+            ) or (isinstance(sub, KANLinear) and name in _KAN_LINEAR_DECAYED):
+                decayed[id(param)] = param
+    others = [p for p in module.parameters() if id(p) not in decayed]
+    return [
+        {"params": list(decayed.values()), "weight_decay": weight_decay},
+        {"params": others, "weight_decay": 0.0},
+    ]

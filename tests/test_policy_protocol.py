@@ -273,6 +273,6 @@ def test_an_unknown_model_name_is_a_config_error_naming_the_variants():
     from kan_policy.agents.training.config_schema import OfflineConfig, validate
 
     cfg = OmegaConf.structured(OfflineConfig)
-    cfg.model.name = "bet"
+    cfg.model.name = "bet_x"
     with pytest.raises(ValueError, match=r"model\.name: variant must be one of \['dp_c'"):
         validate(cfg)

@@ -13,6 +13,8 @@ from typing import Any
 import torch
 from hydra.core.config_store import ConfigStore
 
+from kan_policy.agents.bet_config import BETPolicyConfig
+from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.demo_collection import check_collection_seed
 from kan_policy.envs.seeding import check_seed_range
@@ -43,6 +45,32 @@ class PolicyConfig:
     sampler: str = "ddim"
     # "sample" (x0) learns faster than DP's "epsilon" at the cpu budget; also "v_prediction".
     prediction_type: str = "sample"
+
+
+@dataclass
+class BETSection:
+    """BET's objective and sampling (``bet`` variants only; defaults: Diffusion Policy's BET)."""
+
+    num_bins: int = BETPolicyConfig.num_bins  # k-means action bins, fitted on the dataset
+    kmeans_iters: int = BETPolicyConfig.kmeans_iters
+    offset_loss_scale: float = BETPolicyConfig.offset_loss_scale
+    focal_loss_gamma: float = BETPolicyConfig.focal_loss_gamma
+    temperature: float = BETPolicyConfig.temperature  # softmax temperature of bin sampling
+
+
+@dataclass
+class IBCSection:
+    """IBC's objective and DFO (``ibc`` variants only; defaults: Diffusion Policy's IBC-DFO)."""
+
+    train_negatives: int = IBCPolicyConfig.train_negatives  # uniform counter-examples per window
+    dfo_samples: int = IBCPolicyConfig.dfo_samples
+    dfo_iters: int = IBCPolicyConfig.dfo_iters
+    dfo_noise_scale: float = IBCPolicyConfig.dfo_noise_scale  # normalized action units
+    dfo_noise_shrink: float = IBCPolicyConfig.dfo_noise_shrink
+
+
+#: Policy family -> its own section of the schema (families not listed have none).
+FAMILY_SECTIONS = {"bet": "bet", "ibc": "ibc"}
 
 
 @dataclass
@@ -122,6 +150,8 @@ class OfflineConfig:
     resume: bool = True  # continue from run_dir's last checkpoint if there is one
     model: ModelConfig = field(default_factory=ModelConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
+    bet: BETSection = field(default_factory=BETSection)
+    ibc: IBCSection = field(default_factory=IBCSection)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -151,7 +181,7 @@ def validate(cfg: Any) -> None:
         cfg.env = default_task_id()
     get_task(cfg.env)
     try:
-        get_variant(cfg.model.name)
+        family = get_variant(cfg.model.name).policy_type
     except ValueError as error:
         raise ValueError(f"model.name: {error}") from None
     optional_positive = {"eval.episodes": cfg.eval.episodes, "eval.max_steps": cfg.eval.max_steps}
@@ -214,6 +244,22 @@ def validate(cfg: Any) -> None:
     except ValueError as error:
         raise ValueError(f"data.collect_seed: {error}") from None
     check_device(cfg.device, "device")
+    check_policy_settings(cfg, family)
+
+
+def check_policy_settings(cfg: Any, family: str) -> None:
+    """Build the run's policy config at the task's sizes, so its own checks run before any work.
+
+    Raises:
+        ValueError: The family config's message, prefixed with the variant and its family.
+    """
+    from kan_policy.agents.training.run_setup import make_policy_config  # (imports this module)
+
+    task = get_task(cfg.env)
+    try:
+        make_policy_config(cfg, task.obs_dim, task.action_dim)
+    except ValueError as error:
+        raise ValueError(f"model.name={cfg.model.name} ({family} policy): {error}") from None
 
 
 def check_device(device: str, name: str) -> None:

@@ -20,10 +20,13 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 
 import kan_policy.envs
+from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.chunked_policy import ChunkedPolicy, ChunkedPolicyConfig
 from kan_policy.agents.evaluation.rollout import EnvFactory
+from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.policy_types import get_policy_type
+from kan_policy.agents.training.config_schema import FAMILY_SECTIONS
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from kan_policy.envs.demo_collection import collect_demos_command
@@ -156,8 +159,43 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
 
 def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> ChunkedPolicyConfig:
     """The typed policy config of the run, built for the policy family of ``cfg.model.name``."""
-    builders = {"diffusion": _diffusion_policy_config}
+    builders = {
+        "diffusion": _diffusion_policy_config,
+        "bet": _bet_policy_config,
+        "ibc": _ibc_policy_config,
+    }
     return builders[get_variant(cfg.model.name).policy_type](cfg, obs_dim, action_dim)
+
+
+def _chunk_fields(cfg: DictConfig, obs_dim: int, action_dim: int) -> dict[str, Any]:
+    """The protocol's fields every family's config has, from ``env``, ``model`` and ``policy``."""
+    return {
+        "obs_dim": obs_dim,
+        "action_dim": action_dim,
+        "horizon": cfg.policy.horizon,
+        "n_obs_steps": cfg.policy.n_obs_steps,
+        "n_action_steps": cfg.policy.n_action_steps,
+        "preset": cfg.model.preset,
+        "env_id": cfg.env,
+    }
+
+
+def _bet_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> BETPolicyConfig:
+    return BETPolicyConfig(
+        variant=cfg.model.name,
+        network_overrides=OmegaConf.to_container(cfg.model.overrides, resolve=True),
+        **_chunk_fields(cfg, obs_dim, action_dim),
+        **OmegaConf.to_container(cfg.bet, resolve=True),
+    )
+
+
+def _ibc_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> IBCPolicyConfig:
+    return IBCPolicyConfig(
+        variant=cfg.model.name,
+        network_overrides=OmegaConf.to_container(cfg.model.overrides, resolve=True),
+        **_chunk_fields(cfg, obs_dim, action_dim),
+        **OmegaConf.to_container(cfg.ibc, resolve=True),
+    )
 
 
 def _diffusion_policy_config(
@@ -165,18 +203,12 @@ def _diffusion_policy_config(
 ) -> DiffusionPolicyConfig:
     return DiffusionPolicyConfig(
         denoiser=cfg.model.name,
-        preset=cfg.model.preset,
         denoiser_overrides=OmegaConf.to_container(cfg.model.overrides, resolve=True),
-        obs_dim=obs_dim,
-        action_dim=action_dim,
-        horizon=cfg.policy.horizon,
-        n_obs_steps=cfg.policy.n_obs_steps,
-        n_action_steps=cfg.policy.n_action_steps,
+        **_chunk_fields(cfg, obs_dim, action_dim),
         num_train_timesteps=cfg.policy.num_train_timesteps,
         num_inference_steps=cfg.policy.num_inference_steps,
         sampler=cfg.policy.sampler,
         prediction_type=cfg.policy.prediction_type,
-        env_id=cfg.env,
     )
 
 
@@ -219,5 +251,9 @@ def run_identity(cfg: DictConfig) -> dict[str, Any]:
     for volatile in ("resume", "run_dir", "threads", "processes", "device"):
         container.pop(volatile, None)
     container["train"].pop("progress_bar", None)
+    family = get_variant(cfg.model.name).policy_type
+    for other, section in FAMILY_SECTIONS.items():  # another family's settings do not matter
+        if other != family:
+            container.pop(section, None)
     container["eval"] = {"during_training_episodes": container["eval"]["during_training_episodes"]}
     return json.loads(json.dumps(container))
