@@ -9,6 +9,8 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.objectives import LossModule
 
+from kan_policy.agents.chunk_config import read_window_batch
+
 if TYPE_CHECKING:
     from kan_policy.agents.bet_policy import BETPolicy
 
@@ -72,21 +74,11 @@ class BETLoss(LossModule):
         """Losses of one ``[B, H]`` batch with ``observation``, ``action`` (and ``is_pad``)."""
         policy = self.policy
         cfg = policy.config
-        action, obs = tensordict.get("action"), tensordict.get("observation")
-        if action.ndim != 3 or action.shape[1:] != (cfg.horizon, cfg.action_dim):
-            raise ValueError(
-                f"'action' must be [B, H={cfg.horizon}, A={cfg.action_dim}], "
-                f"got {tuple(action.shape)}"
-            )
-        if obs.ndim != 3 or obs.shape[1] < cfg.n_obs_steps or obs.shape[-1] != cfg.obs_dim:
-            raise ValueError(
-                f"'observation' must be [B, >= To={cfg.n_obs_steps}, Do={cfg.obs_dim}], "
-                f"got {tuple(obs.shape)}"
-            )
+        action, obs = read_window_batch(tensordict, cfg)
         if not bool(policy.bins.fitted):
             raise RuntimeError("the action bins are not fitted: call fit_normalizer first")
         valid = ~tensordict.get("is_pad") if self.mask_padding else None
-        nobs = policy.normalizer.normalize("observation", obs[:, : cfg.n_obs_steps])
+        nobs = policy.normalizer.normalize("observation", obs)
         naction = policy.normalizer.normalize("action", action)
         target_bins, target_offsets = policy.bins.encode(naction)
         logits, offsets = policy.predict_bins(nobs)

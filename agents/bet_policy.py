@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -12,7 +11,12 @@ from torch import Tensor, nn
 from kan_policy.agents.bet_bins import ActionBins
 from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.bet_loss import BETLoss
-from kan_policy.agents.chunk_config import check_last_dim, check_obs_history, sampling_generator
+from kan_policy.agents.chunk_config import (
+    check_last_dim,
+    check_obs_history,
+    replace_sampling_fields,
+    sampling_generator,
+)
 from kan_policy.agents.normalizer import LinearNormalizer
 from kan_policy.modules.causal_transformer import CausalTransformer
 from kan_policy.modules.group_kan import GroupKAN
@@ -103,13 +107,7 @@ class BETPolicy(nn.Module):
         Raises:
             ValueError: Another setting, or an invalid value.
         """
-        unknown = sorted(set(overrides) - set(self.SAMPLING_FIELDS))
-        if unknown:
-            raise ValueError(
-                f"BET policies have no sampling setting {unknown}; "
-                f"valid: {list(self.SAMPLING_FIELDS)}"
-            )
-        self.config = dataclasses.replace(self.config, **overrides)
+        self.config = replace_sampling_fields(self.config, self.SAMPLING_FIELDS, "BET", overrides)
 
     def predict_bins(self, nobs: Tensor) -> tuple[Tensor, Tensor]:
         """Bin logits and per-bin offsets of every step from normalized observations.

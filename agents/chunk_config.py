@@ -111,3 +111,45 @@ def sampling_generator(module: nn.Module, seed: int | None) -> torch.Generator |
         return None
     device = next(module.parameters()).device
     return torch.Generator(device=device).manual_seed(int(seed))
+
+
+def replace_sampling_fields(
+    config: _Config, fields: tuple[str, ...], family: str, overrides: Mapping[str, Any]
+) -> _Config:
+    """``config`` with inference-only ``overrides`` applied (and validated by the config).
+
+    Args:
+        config: A frozen config dataclass.
+        fields: The settings that may change (a policy's ``SAMPLING_FIELDS``).
+        family: Family name, for the message (e.g. ``"diffusion"``).
+        overrides: Field -> new value.
+
+    Raises:
+        ValueError: A field outside ``fields``, or a value the config refuses.
+    """
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"{family} policies have no sampling setting {unknown}; valid: {list(fields)}"
+        )
+    return dataclasses.replace(config, **overrides)
+
+
+def read_window_batch(tensordict: Any, config: Any) -> tuple[Tensor, Tensor]:
+    """The ``[B, H, A]`` actions and the first To ``[B, To, Do]`` observations of a window batch.
+
+    Raises:
+        ValueError: Entries of other shapes (the message names the expected ones).
+    """
+    action, obs = tensordict.get("action"), tensordict.get("observation")
+    if action.ndim != 3 or action.shape[1:] != (config.horizon, config.action_dim):
+        raise ValueError(
+            f"'action' must be [B, H={config.horizon}, A={config.action_dim}], "
+            f"got {tuple(action.shape)}"
+        )
+    if obs.ndim != 3 or obs.shape[1] < config.n_obs_steps or obs.shape[-1] != config.obs_dim:
+        raise ValueError(
+            f"'observation' must be [B, >= To={config.n_obs_steps}, Do={config.obs_dim}], "
+            f"got {tuple(obs.shape)}"
+        )
+    return action, obs[:, : config.n_obs_steps]

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch
 from torch import Tensor, nn
 
-from kan_policy.agents.chunk_config import check_last_dim, check_obs_history, sampling_generator
+from kan_policy.agents.chunk_config import (
+    check_last_dim,
+    check_obs_history,
+    replace_sampling_fields,
+    sampling_generator,
+)
 from kan_policy.agents.diffusion_loss import DiffusionChunkLoss
 from kan_policy.agents.noise_scheduler import DiffusionNoiseScheduler
 from kan_policy.agents.normalizer import LinearNormalizer
@@ -128,13 +132,9 @@ class DiffusionPolicy(nn.Module):
         Raises:
             ValueError: Another setting, or an invalid value.
         """
-        unknown = sorted(set(overrides) - set(self.SAMPLING_FIELDS))
-        if unknown:
-            raise ValueError(
-                f"diffusion policies have no sampling setting {unknown}; "
-                f"valid: {list(self.SAMPLING_FIELDS)}"
-            )
-        self.config = dataclasses.replace(self.config, **overrides)
+        self.config = replace_sampling_fields(
+            self.config, self.SAMPLING_FIELDS, "diffusion", overrides
+        )
 
     def denoise(self, noisy_action: Tensor, timestep: Tensor, nobs: Tensor) -> Tensor:
         """Denoiser output for normalized noisy chunks (noise, x0 or v: ``config.prediction_type``).

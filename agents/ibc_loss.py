@@ -9,6 +9,8 @@ import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import LossModule
 
+from kan_policy.agents.chunk_config import read_window_batch
+
 if TYPE_CHECKING:
     from kan_policy.agents.ibc_policy import IBCPolicy
 
@@ -50,19 +52,9 @@ class IBCInfoNCELoss(LossModule):
         """InfoNCE of one ``[B, H]`` batch with ``observation``, ``action`` (and ``is_pad``)."""
         policy = self.policy
         cfg = policy.config
-        action, obs = tensordict.get("action"), tensordict.get("observation")
-        if action.ndim != 3 or action.shape[1:] != (cfg.horizon, cfg.action_dim):
-            raise ValueError(
-                f"'action' must be [B, H={cfg.horizon}, A={cfg.action_dim}], "
-                f"got {tuple(action.shape)}"
-            )
-        if obs.ndim != 3 or obs.shape[1] < cfg.n_obs_steps or obs.shape[-1] != cfg.obs_dim:
-            raise ValueError(
-                f"'observation' must be [B, >= To={cfg.n_obs_steps}, Do={cfg.obs_dim}], "
-                f"got {tuple(obs.shape)}"
-            )
+        action, obs = read_window_batch(tensordict, cfg)
         start = cfg.n_obs_steps - 1
-        nobs = policy.normalizer.normalize("observation", obs[:, : cfg.n_obs_steps])
+        nobs = policy.normalizer.normalize("observation", obs)
         chunk = policy.normalizer.normalize("action", action[:, start:]).flatten(1)
         low, high = policy.chunk_bounds()
         draw = {"generator": self.generator, "device": chunk.device, "dtype": chunk.dtype}

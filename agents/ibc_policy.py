@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch
 from torch import Tensor, nn
 
-from kan_policy.agents.chunk_config import check_last_dim, check_obs_history, sampling_generator
+from kan_policy.agents.chunk_config import (
+    check_last_dim,
+    check_obs_history,
+    replace_sampling_fields,
+    sampling_generator,
+)
 from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.ibc_dfo import dfo_argmax
 from kan_policy.agents.ibc_loss import IBCInfoNCELoss
@@ -117,13 +121,7 @@ class IBCPolicy(nn.Module):
         Raises:
             ValueError: Another setting, or an invalid value.
         """
-        unknown = sorted(set(overrides) - set(self.SAMPLING_FIELDS))
-        if unknown:
-            raise ValueError(
-                f"IBC policies have no sampling setting {unknown}; "
-                f"valid: {list(self.SAMPLING_FIELDS)}"
-            )
-        self.config = dataclasses.replace(self.config, **overrides)
+        self.config = replace_sampling_fields(self.config, self.SAMPLING_FIELDS, "IBC", overrides)
 
     @torch.no_grad()
     def forward(self, obs_history: Tensor) -> tuple[Tensor, Tensor]:

@@ -23,8 +23,8 @@ class Variant:
         config: Training config file stem in ``kan_policy/agents/training/configs`` (a variant
             that trains like another shares its file; ``model.name`` is set to ``name``).
         baseline: Name of the variant it is compared against (``None``: it is a baseline).
-        paper_table: The paper's table it appears in (``"I"`` main comparison, ``"II"`` Group-KAN
-            on other policy families, ``"III"`` module ablation).
+        paper_tables: The paper's tables it appears in (``"I"`` main comparison, ``"II"``
+            Group-KAN on BET, IBC and DP-C, ``"III"`` module ablation).
     """
 
     name: str
@@ -32,22 +32,24 @@ class Variant:
     policy_type: str
     config: str
     baseline: str | None
-    paper_table: str
+    paper_tables: tuple[str, ...]
 
 
 VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
-        Variant("dp_c", "DP-C", "diffusion", "dp_c_offline", None, "I"),
-        Variant("kp_c", "KP-C", "diffusion", "kp_c_offline", "dp_c", "I"),
-        Variant("dp_t", "DP-T", "diffusion", "dp_t_offline", None, "I"),
-        Variant("kp_t", "KP-T", "diffusion", "kp_t_offline", "dp_t", "I"),
-        Variant("dp_c_groupkan", "DP-C+Group-KAN", "diffusion", "dp_c_offline", "dp_c", "III"),
-        Variant("dp_t_kanlinear", "DP-T+KANLinear", "diffusion", "dp_t_offline", "dp_t", "III"),
-        Variant("bet", "BET", "bet", "bet_offline", None, "II"),
-        Variant("bet_groupkan", "BET+Group-KAN", "bet", "bet_offline", "bet", "II"),
-        Variant("ibc", "IBC", "ibc", "ibc_offline", None, "II"),
-        Variant("ibc_groupkan", "IBC+Group-KAN", "ibc", "ibc_offline", "ibc", "II"),
+        Variant("dp_c", "DP-C", "diffusion", "dp_c_offline", None, ("I", "II")),
+        Variant("kp_c", "KP-C", "diffusion", "kp_c_offline", "dp_c", ("I",)),
+        Variant("dp_t", "DP-T", "diffusion", "dp_t_offline", None, ("I",)),
+        Variant("kp_t", "KP-T", "diffusion", "kp_t_offline", "dp_t", ("I",)),
+        Variant(
+            "dp_c_groupkan", "DP-C+Group-KAN", "diffusion", "dp_c_offline", "dp_c", ("II", "III")
+        ),
+        Variant("dp_t_kanlinear", "DP-T+KANLinear", "diffusion", "dp_t_offline", "dp_t", ("III",)),
+        Variant("bet", "BET", "bet", "bet_offline", None, ("II",)),
+        Variant("bet_groupkan", "BET+Group-KAN", "bet", "bet_offline", "bet", ("II",)),
+        Variant("ibc", "IBC", "ibc", "ibc_offline", None, ("II",)),
+        Variant("ibc_groupkan", "IBC+Group-KAN", "ibc", "ibc_offline", "ibc", ("II",)),
     )
 }
 
@@ -69,8 +71,15 @@ def variant_label(name: str) -> str:
 
 
 def table_variants(paper_table: str) -> tuple[str, ...]:
-    """The variants of one of the paper's tables, in table order."""
-    return tuple(v.name for v in VARIANTS.values() if v.paper_table == paper_table)
+    """The variants of one of the paper's tables, in table order.
+
+    Raises:
+        ValueError: A table no variant appears in (the message lists the tables).
+    """
+    tables = sorted({t for v in VARIANTS.values() for t in v.paper_tables})
+    if paper_table not in tables:
+        raise ValueError(f"paper table must be one of {tables}, got {paper_table!r}")
+    return tuple(v.name for v in VARIANTS.values() if paper_table in v.paper_tables)
 
 
 def comparison_pairs(names: Sequence[str]) -> list[tuple[str, str]]:

@@ -1,5 +1,6 @@
 """recipes/compare.py: the report on synthetic records, run configs, bad input, and a smoke run."""
 
+import dataclasses
 import json
 import math
 import os
@@ -114,6 +115,28 @@ def test_report_has_table_i_layout_improvements_the_paper_block_and_intervals(co
         assert (tmp_path / figure).stat().st_size > 0
 
 
+def test_table_ii_trains_its_rows_and_reports_the_paper_table_ii_beside_ours(compare, tmp_path):
+    assert compare.build_parser().parse_args(["--table", "II"]).variants is None
+    assert compare.table_variants("II") == (
+        "dp_c", "dp_c_groupkan", "bet", "bet_groupkan", "ibc", "ibc_groupkan",
+    )  # fmt: skip
+    labels = {"DP-C": "BET", "KP-C": "BET+Group-KAN"}
+    records = [
+        dataclasses.replace(r, variant=labels[r.variant])
+        for r in synthetic_records()
+        if r.variant in labels
+    ]
+    text = compare.write_comparison(
+        records, tmp_path, methods=list(labels.values()), top_k=1, table="II"
+    )
+    assert text.startswith(f"# {TASK}: the KAN Policy paper's Table II layout")
+    headline = text.split("## Headline: top_k selection")[1].split("## max selection")[0]
+    (pair_row,) = [line for line in headline.splitlines() if "| BET+Group-KAN vs BET |" in line]
+    # The paper's Table II: BET+Group-KAN 43.3 % vs BET 34.7 % success -> +24.8 %.
+    assert pair_row.split("|")[7].strip() == "+24.8 %"
+    assert "Paper Table III" not in text
+
+
 def test_variant_prefixed_overrides_reach_only_their_variant(compare):
     overrides = ["data.episodes=2", "dp_t:+model.overrides.n_layer=1", "kp_c:x=1", "data.root=C:/d"]
     assert compare.overrides_for("dp_t", overrides) == [
@@ -188,8 +211,21 @@ def test_intermediate_snapshots_leave_out_the_final_step(compare, tmp_path):
         (["--variants", "dp_x"], "argument --variants: invalid choice: 'dp_x'"),
         (["--override", "train.stpes=3"], "stpes"),
         (["--episodes", "0"], "argument --episodes: expected an integer >= 1, got 0"),
+        (["--table", "V"], "argument --table: invalid choice: 'V'"),
+        (
+            ["--table", "II", "--override", "env=KP/Kitchen-v0"],
+            "paper Table II covers pusht tasks here, not KP/Kitchen-v0",
+        ),
     ],
-    ids=["duplicate-seeds", "too-many-snapshots", "unknown-variant", "misspelled", "no-episodes"],
+    ids=[
+        "duplicate-seeds",
+        "too-many-snapshots",
+        "unknown-variant",
+        "misspelled",
+        "no-episodes",
+        "unknown-table",
+        "table-without-the-task",
+    ],
 )
 def test_bad_input_exits_before_training(args, message, compare, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:

@@ -1,6 +1,7 @@
-"""Reproduce the paper's Push-T comparison: DP-C, KP-C, DP-T and KP-T under one protocol.
+"""Reproduce one of the paper's Push-T tables (``--table I|II|III``) under one protocol.
 
     kan-policy compare --seeds 0 1 2 --preset cpu --episodes 50 --out outputs/compare
+    kan-policy compare --table II --seeds 0 --out outputs/table_ii   # BET, IBC, DP-C +Group-KAN
     kan-policy compare --preset paper --device cuda --steps 100000 --snapshots 10
 
 (``python recipes/compare.py`` is the same command.) Every variant is trained by
@@ -9,8 +10,8 @@ on the same demonstrations, with the same training seeds and step budget, saving
 EMA snapshots per run. Each snapshot is evaluated on the same test seeds (the final one by the
 recipe itself, the earlier ones here, resumably). The paper's protocol then selects checkpoints per
 training seed (headline: mean of the top-k by test score; also max and last) and averages over
-seeds. Writes to ``--out``: ``table.md`` (Table I layout, relative improvements, an empty column
-block for the paper's numbers, settings and wall time), ``results.json``/``.csv`` (every episode),
+seeds. Writes to ``--out``: ``table.md`` (the table's layout, relative improvements, the paper's
+numbers beside ours, settings and wall time), ``results.json``/``.csv`` (every episode),
 ``protocol.json``, ``trajectories.png`` (best checkpoint of the first seed of each variant) and
 ``metrics.png``. Rerunning the same command resumes training and evaluation where they stopped.
 Extra recipe settings go through ``--override KEY=VALUE`` (Hydra syntax, applied to every variant).
@@ -39,9 +40,10 @@ from omegaconf.errors import OmegaConfBaseException
 from kan_policy.agents.evaluation.bootstrap import render_intervals_markdown
 from kan_policy.agents.evaluation.paper_tables import (
     CLAIM_METRICS,
+    PAPER_TABLE_FAMILIES,
     paper_claims,
-    paper_table_i_pusht,
     paper_table_iii,
+    paper_table_rows,
 )
 from kan_policy.agents.evaluation.protocol import (
     HEADLINE_RULE,
@@ -315,10 +317,22 @@ def train_and_evaluate(
 # ----------------------------------------------------------------------------- report
 
 
-def paper_reference(task: str, methods: Sequence[str]) -> dict[tuple[str, str], dict[str, float]]:
-    """The paper's Table I (Push-T) keyed like protocol results (methods it lacks show ``—``)."""
-    table = paper_table_i_pusht()
-    return {(task, m): dict(table.get(m, {})) for m in methods}
+def paper_reference(
+    task: str, methods: Sequence[str], table: str = "I"
+) -> dict[tuple[str, str], dict[str, float]]:
+    """The paper's ``table`` (Push-T rows) keyed like protocol results (methods it lacks: ``—``)."""
+    rows = paper_table_rows(table)
+    return {(task, m): dict(rows.get(m, {})) for m in methods}
+
+
+def check_table_covers(table: str, env_id: str) -> None:
+    """Raises ValueError unless the paper's ``table`` has rows on the task family of ``env_id``."""
+    family = get_task(env_id).family
+    if PAPER_TABLE_FAMILIES[table] != family:
+        raise ValueError(
+            f"paper Table {table} covers {PAPER_TABLE_FAMILIES[table]} tasks here, not {env_id} "
+            f"(family {family!r}); pass --override env=<a {PAPER_TABLE_FAMILIES[table]} task>"
+        )
 
 
 def protocol_results(
@@ -346,22 +360,25 @@ def render_report(
     methods: Sequence[str],
     settings_lines: Sequence[str],
     top_k: int,
+    table: str = "I",
 ) -> str:
     """``table.md``: the headline table with the paper block, then the other rules, then notes."""
     headline = results_by_rule[HEADLINE_RULE]
     tasks = sorted({task for task, _ in headline})
     present = set(methods)
     pairs = comparison_pairs([name for name, v in VARIANTS.items() if v.label in present])
-    paper = {key: value for task in tasks for key, value in paper_reference(task, methods).items()}
+    paper = {
+        key: value for task in tasks for key, value in paper_reference(task, methods, table).items()
+    }
     parts = [
-        "# Push-T: KAN Policy vs Diffusion Policy (paper Table I layout)",
+        f"# {', '.join(tasks)}: the KAN Policy paper's Table {table} layout",
         "",
         *settings_lines,
         "",
         f"## Headline: {HEADLINE_RULE} selection",
         "",
         render_table_markdown(headline, methods=methods, pairs=pairs, paper=paper),
-        "Paper columns: the KAN Policy paper's Table I (Push-T), as transcribed in "
+        f"Paper columns: the KAN Policy paper's Table {table} (Push-T), as transcribed in "
         "kan_policy/agents/evaluation/paper_tables.json (Cur as printed, in 1/m). Compare with "
         "the paper on relative improvements only: absolute Cur and DSJ depend on units and "
         "conventions the paper does not state.",
@@ -381,7 +398,7 @@ def render_report(
         "Push-T alone. Smoothness is read as the mean of the Cur and DSJ improvements.",
     ]
     ablation = {m: v for m, v in paper_table_iii().items() if m.replace(" ", "") in present}
-    if any("+" in method for method in ablation):
+    if table == "I" and any("+" in method for method in ablation):
         parts += ["", "Paper Table III (module ablation, Push-T presumably):", ""]
         parts += [
             f"- {method}: " + ", ".join(f"{k} {format_number(v)}" for k, v in values.items())
@@ -475,6 +492,7 @@ def write_comparison(
     top_k: int,
     settings_lines: Sequence[str] = (),
     plot_episodes: int = 4,
+    table: str = "I",
 ) -> str:
     """Apply the protocol to all records and write the report files into ``out``.
 
@@ -485,6 +503,7 @@ def write_comparison(
         top_k: ``k`` of the headline selection.
         settings_lines: Markdown lines describing data, budget, seeds and wall time.
         plot_episodes: Episodes drawn per variant in ``trajectories.png``.
+        table: The paper's table whose layout and numbers the report follows.
 
     Returns:
         The text of ``table.md``.
@@ -493,7 +512,7 @@ def write_comparison(
     save_records_json(records, out / "results.json")
     save_records_csv(records, out / "results.csv")
     results_by_rule = protocol_results(records, top_k)
-    text = render_report(results_by_rule, records, methods, settings_lines, top_k)
+    text = render_report(results_by_rule, records, methods, settings_lines, top_k, table)
     (out / "table.md").write_text(text)
     (out / "protocol.json").write_text(json.dumps(protocol_json(results_by_rule), indent=2))
     first_seed = min(r.training_seed for r in records)
@@ -518,14 +537,21 @@ def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     parser = argparse.ArgumentParser(
         prog="kan-policy compare",
-        description="Train and compare DP-C, KP-C, DP-T and KP-T on Push-T.",
+        description="Train and compare the rows of one of the paper's tables (default: Table I).",
+    )
+    parser.add_argument(
+        "--table",
+        choices=sorted(PAPER_TABLE_FAMILIES),
+        default="I",
+        help="the paper's table to reproduce: I (DP-C, KP-C, DP-T, KP-T), II (Group-KAN on BET, "
+        "IBC and DP-C), III (module ablation); default: I",
     )
     parser.add_argument(
         "--variants",
         nargs="+",
         choices=list(VARIANTS),
-        default=list(table_variants("I")),
-        help="variants to train (default: Table I's DP-C, KP-C, DP-T, KP-T)",
+        default=None,
+        help="variants to train (default: the rows of --table)",
     )
     parser.add_argument(
         "--seeds",
@@ -580,7 +606,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     set_threads(args.threads)
     try:
         plan = ComparisonPlan(
-            variants=tuple(args.variants),
+            variants=tuple(args.variants or table_variants(args.table)),
             seeds=tuple(args.seeds),
             steps=args.steps,
             preset=args.preset,
@@ -605,6 +631,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tasks = {cfg.env for cfg in configs.values()}
         if len(tasks) != 1:
             raise ValueError(f"the runs of a comparison must share one env, got {sorted(tasks)}")
+        check_table_covers(args.table, next(iter(tasks)))
         plan = dataclasses.replace(plan, evaluation=plan.evaluation.resolved(get_task(tasks.pop())))
     except (ValueError, HydraException, OmegaConfBaseException) as error:
         parser.error(str(error))
@@ -633,7 +660,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
     methods = [variant_label(v) for v in plan.variants]
     text = write_comparison(
-        records, plan.out, methods=methods, top_k=plan.top_k, settings_lines=settings_lines
+        records,
+        plan.out,
+        methods=methods,
+        top_k=plan.top_k,
+        settings_lines=settings_lines,
+        table=args.table,
     )
     print(text)
     print(f"wrote {plan.out}/table.md, results.json, protocol.json, trajectories.png, metrics.png")

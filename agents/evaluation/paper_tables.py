@@ -1,4 +1,4 @@
-"""The KAN Policy paper's Push-T numbers (Tables I and III) and headline claims, as shipped data.
+"""The KAN Policy paper's Push-T numbers (Tables I-III) and headline claims, as shipped data.
 
 ``paper_tables.json`` (package data) is a transcription of the paper's tables: success in %, time
 in s, Cur and DSJ as printed, times the table's ``cur_scale`` / ``dsj_scale`` (Push-T's Cur is
@@ -58,6 +58,28 @@ def paper_table_iii() -> dict[str, dict[str, float]]:
     """Table III (module ablation, Push-T presumably): method -> metric -> value (Cur in 1/m)."""
     table = _tables()["table_III_module_ablation"]
     return {method: _scaled(row, 1.0, table["dsj_scale"]) for method, row in table["rows"].items()}
+
+
+def paper_table_ii() -> dict[str, dict[str, float]]:
+    """Table II (Group-KAN on BET, IBC and DP-C; Push-T presumably): method -> metric -> value."""
+    table = _tables()["table_II_group_kan_generalization"]
+    return {method: _scaled(row, 1.0, table["dsj_scale"]) for method, row in table["rows"].items()}
+
+
+#: The paper's tables a comparison can reproduce -> the task family their rows are on here.
+PAPER_TABLE_FAMILIES = {"I": "pusht", "II": "pusht", "III": "pusht"}
+
+
+def paper_table_rows(table: str) -> dict[str, dict[str, float]]:
+    """The paper's Push-T rows of ``table`` (``"I"``, ``"II"`` or ``"III"``): method -> metrics.
+
+    Raises:
+        ValueError: Another table name (the message lists the valid ones).
+    """
+    readers = {"I": paper_table_i_pusht, "II": paper_table_ii, "III": paper_table_iii}
+    if table not in readers:
+        raise ValueError(f"paper table must be one of {list(readers)}, got {table!r}")
+    return readers[table]()
 
 
 def paper_claims() -> dict[str, float]:
