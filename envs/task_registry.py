@@ -78,12 +78,13 @@ class EpisodeOutcome:
     Attributes:
         success: Whether the task was solved.
         score: Per-episode task score in ``[0, 1]``.
-        coverage_max: Largest goal coverage in ``[0, 1]``; ``NaN`` for tasks without one.
+        progress_max: Largest per-step progress in ``[0, 1]`` (Push-T: goal coverage); ``NaN``
+            for tasks without one.
     """
 
     success: bool
     score: float
-    coverage_max: float = math.nan
+    progress_max: float = math.nan
 
 
 #: ``outcome(info)`` with ``info[key]`` the ``(T, *shape)`` values after each step of one episode.

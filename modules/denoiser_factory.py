@@ -3,8 +3,9 @@
 Variants: ``dp_c`` (Diffusion Policy U-Net), ``kp_c`` (U-Net with the Emb-KAN core), ``dp_t``
 (Diffusion Policy transformer), ``kp_t`` (transformer with a Group-KAN head), and the ablations
 ``dp_c_groupkan`` (U-Net + Group-KAN on its output) and ``dp_t_kanlinear`` (transformer with a
-KANLinear head). Each has a ``paper`` preset (the original widths) and a ``cpu`` preset (narrow
-enough to train on 2 CPU cores in about 20 minutes).
+KANLinear head). Each has a ``paper`` preset (the original widths), a ``cpu`` preset (narrow
+enough to train on 2 CPU cores in about 20 minutes) and a ``tiny`` preset (milliseconds per
+step: smoke tests and CI, not meant to learn a task).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from kan_policy.modules.transformer_denoiser import TransformerDenoiser
 from kan_policy.modules.unet_cores import EmbKANCore
 
 DENOISERS = ("dp_c", "kp_c", "dp_t", "kp_t", "dp_c_groupkan", "dp_t_kanlinear")
-PRESET_NAMES = ("paper", "cpu")
+PRESET_NAMES = ("paper", "cpu", "tiny")
 _TASK_FIELDS = ("action_dim", "obs_dim", "n_obs_steps", "horizon")
 
 
@@ -244,17 +245,28 @@ _DP_C_CPU = {"down_dims": (32, 64, 128)}
 # Diffusion Policy's Push-T transformer; the KAN Policy authors' KP-T config uses p_drop_attn 0.3.
 _DP_T_PAPER = {"n_layer": 8, "n_head": 4, "n_emb": 256, "p_drop_attn": 0.01}
 _DP_T_CPU = {"n_layer": 4, "n_head": 4, "n_emb": 128, "p_drop_attn": 0.01}
+_UNET_TINY = {"down_dims": (16, 32), "diffusion_step_embed_dim": 16, "n_groups": 4}
+_TRANSFORMER_TINY = {"n_layer": 1, "n_head": 2, "n_emb": 32}
 
 _PRESET_TABLE = {
-    "dp_c": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
+    "dp_c": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU, "tiny": _UNET_TINY},
     "kp_c": {
         "paper": {"down_dims": (256, 320, 512), "embed_dims": (512, 768, 1024)},
         "cpu": {"down_dims": (32, 64, 128), "embed_dims": (128, 32, 64)},
+        "tiny": {**_UNET_TINY, "embed_dims": (32, 16, 24), "kan_grid_size": 3},
     },
-    "dp_c_groupkan": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU},
-    "dp_t": {"paper": _DP_T_PAPER, "cpu": _DP_T_CPU},
-    "kp_t": {"paper": {**_DP_T_PAPER, "p_drop_attn": 0.3}, "cpu": _DP_T_CPU},
-    "dp_t_kanlinear": {"paper": _DP_T_PAPER, "cpu": _DP_T_CPU},
+    "dp_c_groupkan": {"paper": _DP_C_PAPER, "cpu": _DP_C_CPU, "tiny": _UNET_TINY},
+    "dp_t": {"paper": _DP_T_PAPER, "cpu": _DP_T_CPU, "tiny": _TRANSFORMER_TINY},
+    "kp_t": {
+        "paper": {**_DP_T_PAPER, "p_drop_attn": 0.3},
+        "cpu": _DP_T_CPU,
+        "tiny": {**_TRANSFORMER_TINY, "head_num_groups": 4},
+    },
+    "dp_t_kanlinear": {
+        "paper": _DP_T_PAPER,
+        "cpu": _DP_T_CPU,
+        "tiny": {**_TRANSFORMER_TINY, "kan_grid_size": 3},
+    },
 }
 PRESETS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType(
     {
@@ -264,7 +276,7 @@ PRESETS: Mapping[str, Mapping[str, Mapping[str, Any]]] = MappingProxyType(
         for name, table in _PRESET_TABLE.items()
     }
 )
-"""``PRESETS[name][preset]``: architecture fields of each variant's ``paper``/``cpu`` presets."""
+"""``PRESETS[name][preset]``: architecture fields of each variant's :data:`PRESET_NAMES` presets."""
 
 
 def make_denoiser_config(
@@ -285,7 +297,7 @@ def make_denoiser_config(
         obs_dim: Do.
         n_obs_steps: To.
         horizon: H.
-        preset: ``"paper"`` or ``"cpu"``.
+        preset: One of :data:`PRESET_NAMES`.
         overrides: Architecture fields replacing the preset's (sequences may be lists).
 
     Returns:
@@ -414,7 +426,7 @@ def make_denoiser(
         obs_dim: Do.
         n_obs_steps: To.
         horizon: H.
-        preset: ``"paper"`` or ``"cpu"``.
+        preset: One of :data:`PRESET_NAMES`.
         overrides: Architecture fields replacing the preset's; see :class:`UNetConfig` /
             :class:`TransformerConfig`.
 

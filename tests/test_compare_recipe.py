@@ -31,7 +31,7 @@ def make_record(variant, training_seed, checkpoint_id, step, seed, success, scor
         seed=seed,
         success=success,
         score=score,
-        coverage_max=score * 0.95,
+        progress_max=score * 0.95,
         steps=round(time_s / 0.1),
         execution_time=time_s,
         dt=0.1,
@@ -201,7 +201,7 @@ def test_bad_input_exits_before_training(args, message, compare, tmp_path, capsy
 
 @pytest.mark.slow
 def test_smoke_run_trains_evaluates_and_resumes_all_four_variants(tmp_path):
-    from test_recipes import TINY_MODEL_OVERRIDES, _write_synthetic_pusht_dataset
+    from test_recipes import _write_synthetic_pusht_dataset
 
     data_root = tmp_path / "data"
     _write_synthetic_pusht_dataset(data_root)
@@ -214,17 +214,13 @@ def test_smoke_run_trains_evaluates_and_resumes_all_four_variants(tmp_path):
         "train.batch_size=8",
         "train.checkpoint_interval=2",
         "optim.warmup_steps=1",
-        *(
-            f"{variant}:+model.overrides.{item}"
-            for variant, items in TINY_MODEL_OVERRIDES.items()
-            for item in items
-        ),
     ]
     out = tmp_path / "out"
     command = [
         sys.executable,
         str(RECIPES / "compare.py"),
         *("--seeds", "0", "--steps", "4", "--snapshots", "2", "--episodes", "2"),
+        *("--preset", "tiny"),
         *("--max-steps", "12", "--num-envs", "2", "--threads", "1", "--no-progress"),
         *("--out", str(out)),
         *(f"--override={item}" for item in overrides),

@@ -54,7 +54,7 @@ def test_denoiser_names_and_presets():
     assert DENOISERS == ("dp_c", "kp_c", "dp_t", "kp_t", "dp_c_groupkan", "dp_t_kanlinear")
     assert set(PRESETS) == set(DENOISERS)
     for name in DENOISERS:
-        assert set(PRESETS[name]) == {"paper", "cpu"}
+        assert set(PRESETS[name]) == {"paper", "cpu", "tiny"}
 
 
 @pytest.mark.parametrize("name", DENOISERS)

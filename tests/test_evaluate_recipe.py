@@ -23,10 +23,6 @@ ENV_ID = "KP/PushTKeypoints-v0"
 OBS_DIM = 20  # 9 keypoints (x, y) + agent (x, y), px
 MAX_STEPS = 12  # 3 chunks of 4 actions: every episode is short
 DT = 0.1  # s, Push-T control period
-TINY_DENOISERS = {
-    "dp_c": {"down_dims": [8, 16], "diffusion_step_embed_dim": 8, "n_groups": 4},
-    "dp_t": {"n_layer": 1, "n_head": 1, "n_emb": 8},
-}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -41,7 +37,7 @@ def save_tiny_snapshot(
         horizon=8,
         n_action_steps=4,
         num_inference_steps=2,
-        denoiser_overrides=TINY_DENOISERS[denoiser],
+        preset="tiny",
         env_id=env_id,
     )
     with torch.random.fork_rng():

@@ -132,13 +132,6 @@ def point_mass():
     unregister_task(ENV_ID)
 
 
-TINY_KP_C = [
-    "+model.overrides.down_dims=[16,32]",
-    "+model.overrides.embed_dims=[32,16,24]",
-    "+model.overrides.diffusion_step_embed_dim=16",
-]
-
-
 @pytest.mark.usefixtures("eager_kan", "single_thread")
 def test_collect_train_evaluate_report(point_mass, tmp_path):
     data, run, out = tmp_path / "data", tmp_path / "run", tmp_path / "eval"
@@ -160,7 +153,7 @@ def test_collect_train_evaluate_report(point_mass, tmp_path):
         "data.generate=false", "threads=1", "policy.horizon=8", "policy.n_action_steps=4",
         "policy.num_inference_steps=2", "train.steps=2", "train.batch_size=4",
         "train.progress_bar=false", "logger.backend=", "optim.warmup_steps=1",
-        "eval.num_envs=2", "eval.during_training_episodes=0", *TINY_KP_C,
+        "eval.num_envs=2", "eval.during_training_episodes=0", "model.preset=tiny",
     ]) == 0  # fmt: skip
     # EVALUATE and REPORT through the same command a user runs.
     assert (

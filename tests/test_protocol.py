@@ -21,7 +21,7 @@ def record(seed, step, training_seed=0, variant="KP-C", task="PushT", **values):
     fields = dict(
         success=False,
         score=0.5,
-        coverage_max=0.5,
+        progress_max=0.5,
         steps=300,
         execution_time=30.0,
         dt=0.1,

@@ -23,14 +23,6 @@ RECIPES = REPO / "recipes"
 ENV_ID = "KP/PushTKeypoints-v0"  # the recipes' default env
 OBS_DIM = 20  # 9 keypoints (x, y) + agent (x, y), px
 
-#: Tiny widths per variant (``+model.overrides.*``), valid for horizon 8.
-TINY_MODEL_OVERRIDES = {
-    "kp_c": ["down_dims=[16,32]", "embed_dims=[32,16,24]", "diffusion_step_embed_dim=16"],
-    "dp_c": ["down_dims=[16,32]", "diffusion_step_embed_dim=16"],
-    "kp_t": ["n_layer=1", "n_emb=32", "head_num_groups=4"],
-    "dp_t": ["n_layer=1", "n_emb=32"],
-}
-
 
 def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0, metadata_fields=()):
     """A dataset in the on-disk format of the expert demos (no simulation: milliseconds)."""
@@ -58,7 +50,6 @@ def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0, metada
 
 
 def _recipe_command(variant, run_dir, data_root, *extra):
-    overrides = [f"+model.overrides.{item}" for item in TINY_MODEL_OVERRIDES[variant]]
     return [
         sys.executable,
         str(RECIPES / f"{variant}_offline.py"),
@@ -79,7 +70,7 @@ def _recipe_command(variant, run_dir, data_root, *extra):
         "eval.num_envs=2",
         "eval.max_steps=20",
         "eval.during_training_episodes=0",
-        *overrides,
+        "model.preset=tiny",
         *extra,
     ]
 
@@ -107,7 +98,7 @@ def kp_c_run(tmp_path_factory, data_root):
 
 def _assert_trained_and_evaluated(result, run_dir, variant, label):
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    assert f"{label} (cpu):" in result.stdout and "parameters" in result.stdout
+    assert f"{label} (tiny):" in result.stdout and "parameters" in result.stdout
     records = json.loads((run_dir / "eval" / "results.json").read_text())["records"]
     assert [r["seed"] for r in records] == [100000, 100001]
     assert (run_dir / "checkpoints" / "checkpoint-000000000004").is_dir()
@@ -182,7 +173,7 @@ def test_kp_c_recipe_starts_two_data_parallel_ranks_itself(data_root, tmp_path):
     command = [c for c in _recipe_command("kp_c", tmp_path, data_root) if c != "processes=1"]
     result = _run([*command, "processes=2"], cwd=tmp_path)
     _assert_trained_and_evaluated(result, tmp_path, "kp_c", "KP-C")
-    assert result.stdout.count("KP-C (cpu):") == 1  # rank 0 alone reports
+    assert result.stdout.count("KP-C (tiny):") == 1  # rank 0 alone reports
     manifest = Checkpoint.manifest(resolve_checkpoint_path(tmp_path / "checkpoints"))
     assert manifest["metadata"]["kan_policy_run"]["world_size"] == 2
 

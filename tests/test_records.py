@@ -48,7 +48,7 @@ def test_build_derives_outcome_and_metrics():
     record = pusht_record(coverage=(0.1, 0.5, 0.76))
     assert record.success is False
     assert record.score == pytest.approx(0.8)
-    assert record.coverage_max == pytest.approx(0.76)
+    assert record.progress_max == pytest.approx(0.76)
     assert record.execution_time == pytest.approx(3.9)
     expected = m.trajectory_metrics(record.positions, 0.1, PUSHT_SETTINGS)
     assert record.curvature == expected["curvature"].value
@@ -152,7 +152,7 @@ def test_recompute_metrics_from_positions():
     [
         ("success", 1, TypeError),
         ("score", 1.5, ValueError),
-        ("coverage_max", -0.1, ValueError),
+        ("progress_max", -0.1, ValueError),
         ("dsj", math.inf, ValueError),
         ("steps", -3, ValueError),
         ("seed", 1.0, TypeError),
@@ -170,3 +170,13 @@ def test_save_rejects_non_records(tmp_path):
     with pytest.raises(TypeError, match="EpisodeRecord"):
         save_records_json([{"seed": 1}], tmp_path / "x.json")
     assert isinstance(pusht_record(), EpisodeRecord)
+
+
+def test_records_written_before_the_rename_load_their_coverage_as_progress(tmp_path):
+    path = save_records_json([pusht_record()], tmp_path / "records.json")
+    payload = json.loads(path.read_text())
+    for entry in payload["records"]:
+        entry["coverage_max"] = entry.pop("progress_max")
+    path.write_text(json.dumps(payload))
+    (loaded,) = load_records_json(path)
+    assert loaded.progress_max == pytest.approx(pusht_record().progress_max)

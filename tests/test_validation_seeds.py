@@ -1,7 +1,7 @@
 """What selects runs on the validation seeds; the test seeds only report."""
 
 import pytest
-from test_recipes import TINY_MODEL_OVERRIDES, _write_synthetic_pusht_dataset
+from test_recipes import _write_synthetic_pusht_dataset
 
 from kan_policy.agents.training import config_schema, offline_run
 from kan_policy.agents.training.hydra_entry import compose_config
@@ -55,7 +55,7 @@ def test_evaluation_during_training_runs_on_the_validation_seeds(
         "eval.episodes=1",
         "eval.max_steps=8",
         "eval.during_training_episodes=1",
-        *(f"+model.overrides.{item}" for item in TINY_MODEL_OVERRIDES["kp_c"]),
+        "model.preset=tiny",
     )
     first_seeds = []
     real_evaluate_policy = offline_recipe.evaluate_policy

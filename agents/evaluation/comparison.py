@@ -78,6 +78,7 @@ from kan_policy.agents.training.offline_run import run
 from kan_policy.agents.training.run_setup import make_demonstrations
 from kan_policy.agents.variants import VARIANTS, comparison_pairs, table_variants, variant_label
 from kan_policy.envs.task_registry import get_task
+from kan_policy.modules.denoiser_factory import PRESET_NAMES
 
 WALL_TIME_FILE = "wall_time.json"
 
@@ -541,7 +542,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="optimisation steps per run (default: the recipes' train.steps)",
     )
     parser.add_argument(
-        "--preset", choices=("cpu", "paper"), default="cpu", help="model size preset (default: cpu)"
+        "--preset", choices=PRESET_NAMES, default="cpu", help="model size preset (default: cpu)"
     )
     parser.add_argument(
         "--snapshots",

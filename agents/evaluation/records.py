@@ -39,7 +39,8 @@ class EpisodeRecord:
         seed: Environment reset seed of the episode (e.g. one of the task's test seeds).
         success: Whether the task was solved (the task's outcome rule).
         score: Per-episode task score in ``[0, 1]`` (the task's outcome rule).
-        coverage_max: Largest goal coverage in ``[0, 1]`` (``NaN`` for tasks without coverage).
+        progress_max: Largest per-step progress in ``[0, 1]`` the task reports (Push-T: goal
+            coverage; ``NaN`` for tasks without one).
         steps: Env steps executed until termination (first success or the cap).
         execution_time: ``steps * dt`` in seconds.
         dt: Control period in seconds.
@@ -63,7 +64,7 @@ class EpisodeRecord:
     seed: int
     success: bool
     score: float
-    coverage_max: float
+    progress_max: float
     steps: int
     execution_time: float
     dt: float
@@ -104,7 +105,7 @@ class EpisodeRecord:
             if math.isinf(value):
                 raise ValueError(f"EpisodeRecord.{name} must not be infinite")
             object.__setattr__(self, name, value)
-        for name in ("score", "coverage_max"):
+        for name in ("score", "progress_max"):
             value = getattr(self, name)
             if not math.isnan(value) and not 0.0 <= value <= 1.0:
                 raise ValueError(f"EpisodeRecord.{name} must be within [0, 1] or NaN, got {value}")
@@ -156,7 +157,7 @@ class EpisodeRecord:
 
 _FLOAT_FIELDS = (
     "score",
-    "coverage_max",
+    "progress_max",
     "execution_time",
     "dt",
     "curvature",
@@ -187,7 +188,7 @@ def build_episode_record(
     steps: int,
     success: bool,
     score: float,
-    coverage_max: float,
+    progress_max: float,
     settings: TrajectoryMetricSettings,
     seed: int,
     inference_latency_ms: float,
@@ -206,7 +207,7 @@ def build_episode_record(
         steps: Env steps until termination (first success or the cap).
         success: Whether the episode succeeded.
         score: Per-episode score in ``[0, 1]``.
-        coverage_max: Largest coverage in ``[0, 1]`` (``NaN`` if the task has none).
+        progress_max: Largest per-step progress in ``[0, 1]`` (``NaN`` if the task has none).
         settings: Units, ``v_ε`` and speed gate of the smoothness metrics.
         seed: Env reset seed.
         inference_latency_ms: Mean policy inference time per call, ms.
@@ -224,7 +225,7 @@ def build_episode_record(
         seed=seed,
         success=success,
         score=score,
-        coverage_max=coverage_max,
+        progress_max=progress_max,
         steps=steps,
         execution_time=execution_time(steps, dt).value,
         dt=dt,
@@ -264,7 +265,7 @@ def build_task_episode_record(
     return build_episode_record(
         success=outcome.success,
         score=outcome.score,
-        coverage_max=outcome.coverage_max,
+        progress_max=outcome.progress_max,
         dt=spec.control_dt,
         settings=task_metric_settings(spec),
         **fields,
@@ -323,6 +324,8 @@ def _json_scalar(value: object) -> object:
 
 
 def _record_from_mapping(values: dict, with_positions: bool) -> EpisodeRecord:
+    if "coverage_max" in values and "progress_max" not in values:  # written before 2026-12-16
+        values = {("progress_max" if k == "coverage_max" else k): v for k, v in values.items()}
     missing = [name for name in SCALAR_FIELDS if name not in values]
     if missing:
         raise ValueError(f"missing fields {missing}")

@@ -7,12 +7,13 @@ misspelled override such as ``train.stpes=10`` fails before any work starts. Sem
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
 
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.demo_collection import check_collection_seed
 from kan_policy.envs.seeding import check_seed_range
@@ -29,18 +30,22 @@ class ModelConfig:
     overrides: dict[str, Any] = field(default_factory=dict)
 
 
+# Diffusion Policy's Push-T values, as the policy config defines them.
+_DP_DEFAULTS = {f.name: f.default for f in fields(DiffusionPolicyConfig) if f.default != MISSING}
+
+
 @dataclass
 class PolicyConfig:
-    """Chunking and sampling (Diffusion Policy's Push-T values)."""
+    """Chunking and sampling (Diffusion Policy's Push-T values but where the cpu budget differs)."""
 
-    horizon: int = 16
-    n_obs_steps: int = 2
+    horizon: int = _DP_DEFAULTS["horizon"]
+    n_obs_steps: int = _DP_DEFAULTS["n_obs_steps"]
     # 4, not Diffusion Policy's 8: re-planning twice as often scored higher at the cpu budget
     # (README, "Learning efficiency"); pass policy.n_action_steps=8 for DP's value.
     n_action_steps: int = 4
-    num_train_timesteps: int = 100
-    num_inference_steps: int = 10
-    sampler: str = "ddim"
+    num_train_timesteps: int = _DP_DEFAULTS["num_train_timesteps"]
+    num_inference_steps: int = _DP_DEFAULTS["num_inference_steps"]
+    sampler: str = _DP_DEFAULTS["sampler"]
     # "sample" (x0) learns faster than DP's "epsilon" at the cpu budget; also "v_prediction".
     prediction_type: str = "sample"
 

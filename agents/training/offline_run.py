@@ -15,16 +15,18 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 from omegaconf import DictConfig
-from torch.nn.parallel import DistributedDataParallel
 from torchrl.checkpoint import Checkpoint
 
 from kan_policy.agents.checkpoint_integrity import newest_checkpoint
 from kan_policy.agents.chunked_policy import ChunkedPolicy
-from kan_policy.agents.ema import EMAModel
 from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.evaluation.summary_table import format_results_table
-from kan_policy.agents.offline_training import make_offline_trainer, make_optimizer
+from kan_policy.agents.training.assembly import (
+    assemble_offline_training,
+    loss_stream_seed,
+    window_stream_seed,
+)
 from kan_policy.agents.training.config_schema import check_batch_split, validate
 from kan_policy.agents.training.run_setup import (
     check_demonstrations,
@@ -34,12 +36,12 @@ from kan_policy.agents.training.run_setup import (
     make_logger,
     make_policy,
     make_policy_config,
+    make_training_settings,
     resolve_run_dir,
     run_identity,
     select_train_episodes,
 )
 from kan_policy.agents.variants import variant_label
-from kan_policy.agents.window_sampler import make_window_buffer
 from kan_policy.envs.task_registry import get_task
 from kan_policy.modules.denoiser_factory import count_parameters
 
@@ -73,31 +75,6 @@ def run(cfg: DictConfig) -> dict | None:
     if rank == 0:
         print(f"{variant} ({cfg.model.preset}): {count_parameters(policy):,} parameters")
 
-    # WINDOWS with DP's edge padding; each rank draws its own stream.
-    train_rows = select_train_episodes(rows, cfg.data.max_train_episodes)
-    sample_generator = torch.Generator().manual_seed(1_000_003 * cfg.seed + rank)
-    buffer = make_window_buffer(
-        train_rows,
-        horizon=policy_config.horizon,
-        n_obs_steps=policy_config.n_obs_steps,
-        n_action_steps=policy_config.n_action_steps,
-        batch_size=cfg.train.batch_size // world_size,
-        generator=sample_generator,
-    )
-
-    # LOSS, OPTIMIZER, EMA.
-    loss_generator = torch.Generator(device=cfg.device).manual_seed(2_000_003 * cfg.seed + rank)
-    loss_module = policy.make_loss(generator=loss_generator, mask_padding=cfg.train.mask_padding)
-    if world_size > 1:
-        loss_module = DistributedDataParallel(loss_module)
-    optimizer = make_optimizer(
-        policy,
-        lr=cfg.optim.lr,
-        betas=tuple(cfg.optim.betas),
-        weight_decay=cfg.optim.weight_decay,
-    )
-    ema = EMAModel(policy, power=cfg.train.ema_power, max_value=cfg.train.ema_max_decay)
-
     # EVALUATION during training (rank 0): EMA weights on the validation seeds (it selects).
     task = get_task(cfg.env)
     start_seed = cfg.eval.start_seed if cfg.eval.start_seed is not None else task.test_start_seed
@@ -120,32 +97,24 @@ def run(cfg: DictConfig) -> dict | None:
             "mean_score": sum(r.score for r in records) / len(records),
         }
 
+    # WINDOWS (DP's edge padding, each rank its own stream) -> LOSS -> ADAMW -> EMA -> TRAINER.
     is_main = rank == 0
-    trainer = make_offline_trainer(
-        loss_module=loss_module,
-        policy=policy,
-        optimizer=optimizer,
-        buffer=buffer,
-        sample_generator=sample_generator,
-        loss_generator=loss_generator,
-        total_steps=cfg.train.steps,
-        warmup_steps=cfg.optim.warmup_steps,
-        ema=ema,
+    run = assemble_offline_training(
+        policy,
+        select_train_episodes(rows, cfg.data.max_train_episodes),
+        make_training_settings(cfg, is_main),
+        seed=cfg.seed,
+        rank=rank,
+        world_size=world_size,
         checkpoint_dir=checkpoint_dir if is_main else None,
-        checkpoint_interval=cfg.train.checkpoint_interval,
         snapshot_dir=run_dir / "snapshots" if is_main else None,
-        eval_interval=cfg.train.eval_interval,
         evaluate=evaluate_during_training
         if is_main and cfg.eval.during_training_episodes
         else None,
         logger=make_logger(cfg, run_dir) if is_main else None,
-        log_interval=cfg.train.log_interval,
-        clip_norm=cfg.optim.clip_norm or None,
-        progress_bar=cfg.train.progress_bar and is_main,
-        device=cfg.device,
-        batch_size=cfg.train.batch_size,
         checkpoint_metadata={"kan_policy_run": identity, "train_seed": cfg.seed},
     )
+    trainer, ema = run.trainer, run.ema
     if resume_from is not None:
         components = Checkpoint.manifest(resume_from).get("components", {})
         if is_main and "evaluation" not in components:
@@ -158,8 +127,8 @@ def run(cfg: DictConfig) -> dict | None:
         if world_size > 1:
             # The checkpoint holds rank 0's streams; give every rank its own again.
             step = trainer.collected_frames
-            sample_generator.manual_seed(1_000_003 * cfg.seed + 7919 * step + rank)
-            loss_generator.manual_seed(2_000_003 * cfg.seed + 7919 * step + rank)
+            run.sample_generator.manual_seed(window_stream_seed(cfg.seed, rank, step))
+            run.loss_generator.manual_seed(loss_stream_seed(cfg.seed, rank, step))
         if is_main:
             print(f"resumed from {resume_from} at step {trainer.collected_frames}")
 

@@ -24,6 +24,7 @@ from kan_policy.agents.chunked_policy import ChunkedPolicy, ChunkedPolicyConfig
 from kan_policy.agents.evaluation.rollout import EnvFactory
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.policy_types import get_policy_type
+from kan_policy.agents.training.assembly import TrainingSettings
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
 from kan_policy.envs.demo_collection import collect_demos_command
@@ -199,6 +200,27 @@ def make_policy(config: ChunkedPolicyConfig, rows: TensorDict, device: str) -> C
     policy = get_policy_type(get_variant(config.variant).policy_type).instantiate(config)
     policy.fit_normalizer(rows["observation"].float(), rows["action"].float())
     return policy.to(device)
+
+
+def make_training_settings(cfg: DictConfig, is_main: bool = True) -> TrainingSettings:
+    """The typed optimisation settings of the run (progress bar on rank 0 only)."""
+    return TrainingSettings(
+        steps=cfg.train.steps,
+        batch_size=cfg.train.batch_size,
+        lr=cfg.optim.lr,
+        betas=tuple(cfg.optim.betas),
+        weight_decay=cfg.optim.weight_decay,
+        warmup_steps=cfg.optim.warmup_steps,
+        clip_norm=cfg.optim.clip_norm or None,
+        ema_power=cfg.train.ema_power,
+        ema_max_decay=cfg.train.ema_max_decay,
+        mask_padding=cfg.train.mask_padding,
+        log_interval=cfg.train.log_interval,
+        checkpoint_interval=cfg.train.checkpoint_interval,
+        eval_interval=cfg.train.eval_interval,
+        progress_bar=cfg.train.progress_bar and is_main,
+        device=cfg.device,
+    )
 
 
 # ----------------------------------------------------------------------------- logging

@@ -75,7 +75,7 @@ def pusht_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
     return EpisodeOutcome(
         success=episode_success(coverage),
         score=pusht_score(coverage),
-        coverage_max=float(coverage.max()),
+        progress_max=float(coverage.max()),
     )
 
 

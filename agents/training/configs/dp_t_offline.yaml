@@ -1,4 +1,5 @@
-# Config of recipes/dp_t_offline.py; every key is defined (and type-checked) by recipes/config_schema.py.
+# Training config of dp_t (and variants that train alike: agents/variants.py); every key
+# is defined and type-checked by kan_policy/agents/training/config_schema.py.
 defaults:
   - offline_schema
   - override hydra/job_logging: stdout
