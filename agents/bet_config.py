@@ -21,9 +21,14 @@ BET_HEADS: Mapping[str, str] = MappingProxyType({"bet": "linear", "bet_groupkan"
 # Diffusion Policy's BET low-dim network (MinGPT in train_bet_lowdim_workspace.yaml); at ~0.25 M
 # parameters it already trains on a CPU, so the cpu preset keeps it.
 _DP_BET_NETWORK = {"n_layer": 4, "n_head": 4, "n_embd": 72, "dropout": 0.1}
-#: ``BET_PRESETS[preset]``: the transformer's fields (``model.overrides`` may replace them).
+#: ``BET_PRESETS[preset]``: the transformer's fields (``model.overrides`` may replace them);
+#: ``tiny`` trains in milliseconds per step (smoke tests, CI).
 BET_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
-    {"paper": MappingProxyType(_DP_BET_NETWORK), "cpu": MappingProxyType(_DP_BET_NETWORK)}
+    {
+        "paper": MappingProxyType(_DP_BET_NETWORK),
+        "cpu": MappingProxyType(_DP_BET_NETWORK),
+        "tiny": MappingProxyType({"n_layer": 1, "n_head": 2, "n_embd": 32, "dropout": 0.0}),
+    }
 )
 
 
@@ -39,7 +44,7 @@ class BETPolicyConfig:
         variant: ``"bet"`` or ``"bet_groupkan"`` (:data:`BET_HEADS`).
         obs_dim: Observation size Do of one frame.
         action_dim: Action size A.
-        preset: Network size preset (:data:`BET_PRESETS`), ``"cpu"`` or ``"paper"``.
+        preset: Network size preset (:data:`BET_PRESETS`): ``"cpu"``, ``"paper"`` or ``"tiny"``.
         horizon: Steps H of the transformer's sequence (block size); observations after the
             first To are masked.
         n_obs_steps: Observation history To.

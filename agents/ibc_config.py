@@ -20,11 +20,13 @@ IBC_HEADS: Mapping[str, str] = MappingProxyType({"ibc": "linear", "ibc_groupkan"
 
 #: ``IBC_PRESETS[preset]``: the energy MLP's fields (``model.overrides`` may replace them).
 #: ``paper``: Diffusion Policy's IBC-DFO low-dim MLP (4 x 1024, dropout 0.1). ``cpu``: 4 x 256, as
-#: every chunk scores ``dfo_samples`` candidates ``dfo_iters + 1`` times on a CPU.
+#: every chunk scores ``dfo_samples`` candidates ``dfo_iters + 1`` times on a CPU. ``tiny``: smoke
+#: tests, CI.
 IBC_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
     {
         "paper": MappingProxyType({"hidden": 1024, "n_layers": 4, "dropout": 0.1}),
         "cpu": MappingProxyType({"hidden": 256, "n_layers": 4, "dropout": 0.1}),
+        "tiny": MappingProxyType({"hidden": 32, "n_layers": 2, "dropout": 0.0}),
     }
 )
 
@@ -42,7 +44,7 @@ class IBCPolicyConfig:
         variant: ``"ibc"`` or ``"ibc_groupkan"`` (:data:`IBC_HEADS`).
         obs_dim: Observation size Do of one frame.
         action_dim: Action size A.
-        preset: Network size preset (:data:`IBC_PRESETS`), ``"cpu"`` or ``"paper"``.
+        preset: Network size preset (:data:`IBC_PRESETS`): ``"cpu"``, ``"paper"`` or ``"tiny"``.
         horizon: H; IBC predicts only the executed chunk, so ``H = To - 1 + Ta``.
         n_obs_steps: Observation history To.
         n_action_steps: Executed actions Ta per prediction: ``a[To-1 : To-1+Ta]``.

@@ -15,8 +15,6 @@ from kan_policy.agents.window_sampler import make_window_buffer
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
-TINY_BET = {"n_layer": 1, "n_head": 2, "n_embd": 32, "dropout": 0.0}
-
 
 def tiny_bet(variant: str = "bet", **fields) -> BETPolicy:
     """A tiny BET policy (H 4, To 2, Ta 2, 8 bins) fitted on the synthetic demonstrations."""
@@ -28,7 +26,7 @@ def tiny_bet(variant: str = "bet", **fields) -> BETPolicy:
         n_obs_steps=2,
         n_action_steps=2,
         num_bins=8,
-        network_overrides=TINY_BET,
+        preset="tiny",
         **fields,
     )
     policy = BETPolicy(config)
@@ -61,7 +59,7 @@ def test_bin_centre_plus_offset_reconstructs_the_training_actions():
 
 def test_more_bins_than_distinct_actions_is_a_clear_error():
     rows = synthetic_demonstrations(n_episodes=1, length=10)
-    policy = BETPolicy(BETPolicyConfig("bet", OBS_DIM, ACTION_DIM, network_overrides=TINY_BET))
+    policy = BETPolicy(BETPolicyConfig("bet", OBS_DIM, ACTION_DIM, preset="tiny"))
     with pytest.raises(ValueError, match=r"bet\.num_bins=24 exceeds the 10 distinct actions"):
         policy.fit_normalizer(rows["observation"], rows["action"])
 
@@ -117,6 +115,6 @@ def test_the_chunk_slices_the_prediction_and_seeded_sampling_repeats():
 
 
 def test_an_unfitted_policy_refuses_to_act():
-    policy = BETPolicy(BETPolicyConfig("bet", OBS_DIM, ACTION_DIM, network_overrides=TINY_BET))
+    policy = BETPolicy(BETPolicyConfig("bet", OBS_DIM, ACTION_DIM, preset="tiny"))
     with pytest.raises(RuntimeError, match="not fitted"):
         policy(torch.zeros(1, 3, OBS_DIM))

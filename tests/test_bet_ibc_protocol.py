@@ -120,8 +120,8 @@ def test_bad_family_settings_fail_at_validation():
 
 #: Tiny sizes of the training smoke runs (Hydra overrides).
 TINY_RUN_OVERRIDES = {
-    "bet_groupkan": ["+model.overrides.n_layer=1", "+model.overrides.n_embd=16", "bet.num_bins=4"],
-    "ibc": ["+model.overrides.hidden=16", "ibc.train_negatives=8", "ibc.dfo_samples=16"],
+    "bet_groupkan": ["model.preset=tiny", "bet.num_bins=4"],
+    "ibc": ["model.preset=tiny", "ibc.train_negatives=8", "ibc.dfo_samples=16"],
 }
 
 

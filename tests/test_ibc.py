@@ -14,8 +14,6 @@ from kan_policy.agents.window_sampler import make_window_buffer
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
 
-TINY_IBC = {"hidden": 32, "n_layers": 2, "dropout": 0.0}
-
 
 def tiny_ibc(variant: str = "ibc", **fields) -> IBCPolicy:
     """A tiny IBC policy (To 2, Ta 2, H 3) with its normalizer fitted on the synthetic demos."""
@@ -26,7 +24,7 @@ def tiny_ibc(variant: str = "ibc", **fields) -> IBCPolicy:
         horizon=3,
         n_obs_steps=2,
         n_action_steps=2,
-        network_overrides=TINY_IBC,
+        preset="tiny",
         train_negatives=64,
         dfo_samples=128,
         dfo_iters=3,
@@ -72,7 +70,7 @@ def test_a_constant_action_dimension_is_a_clear_error_before_fitting():
     rows = synthetic_demonstrations()
     action = rows["action"].clone()
     action[:, 1] = 3.0
-    policy = IBCPolicy(IBCPolicyConfig("ibc", OBS_DIM, ACTION_DIM, network_overrides=TINY_IBC))
+    policy = IBCPolicy(IBCPolicyConfig("ibc", OBS_DIM, ACTION_DIM, preset="tiny"))
     with pytest.raises(ValueError, match=r"dimension\(s\) \[1\] are constant.*\[3\.0\]"):
         policy.fit_normalizer(rows["observation"], action)
     assert "action" not in policy.normalizer  # nothing was fitted
