@@ -232,7 +232,8 @@ def collect_demos(
         policy: The demonstrating policy; default :func:`expert_policy_spec` of ``env_id``.
         max_steps: Episode step limit; None keeps the task's ``max_episode_steps``.
         max_attempts: Give up after this many attempts; default :func:`default_max_attempts`.
-        env_kwargs: Extra ``gym.make`` keyword arguments.
+        env_kwargs: Extra ``gym.make`` keyword arguments (over the task's
+            ``demos.env_kwargs``).
         overwrite: Discard an existing dataset or staging folder made with other settings
             instead of raising.
         progress: Show a tqdm progress bar of successful episodes.
@@ -252,13 +253,14 @@ def collect_demos(
     if max_steps is not None and (not isinstance(max_steps, int) or max_steps < 1):
         raise ValueError(f"max_steps must be None or an int >= 1, got {max_steps!r}")
     check_collection_seed(seed, n_episodes, max_attempts)
+    task = get_task(env_id)
     config = _CollectionConfig(
         env_id=env_id,
-        task=get_task(env_id),
+        task=task,
         seed=seed,
         policy=policy if policy is not None else expert_policy_spec(env_id),
         max_steps=max_steps,
-        env_kwargs=dict(env_kwargs or {}),
+        env_kwargs={**task.demos.env_kwargs, **(env_kwargs or {})},
     )
     root = Path(root) if root is not None else default_dataset_root()
     name = name if name is not None else dataset_name(env_id, EXPERT_SOURCE)

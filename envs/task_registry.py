@@ -100,13 +100,18 @@ class DemoSource:
             if the task has none.
         importers: Dataset source name (e.g. ``"human"``) -> how to import it (shown in the
             message when such a dataset is missing).
+        env_kwargs: ``gym.make`` keyword arguments of the env the expert's demonstrations are
+            collected in (e.g. an episode that ends after fewer subtasks than an evaluation's);
+            arguments passed to the collection override them.
     """
 
     expert: str | Callable[..., Any] | None = None
     importers: Mapping[str, str] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "importers", dict(self.importers))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
         if "expert" in self.importers:
             raise ValueError("DemoSource.importers: 'expert' is the scripted expert's source name")
 

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import os
 from typing import Any, ClassVar
-
-# Headless offscreen rendering; MuJoCo reads this when it is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import gymnasium as gym
 import mujoco
@@ -54,6 +50,24 @@ def subtask_distance(qpos: np.ndarray, subtask: str) -> np.ndarray:
 def subtasks_done(qpos: np.ndarray) -> np.ndarray:
     """Which subtasks lie within ``BONUS_THRESH`` of their goal: ``(..., 7)`` bool (`SUBTASKS`)."""
     return np.stack([subtask_distance(qpos, s) < BONUS_THRESH for s in SUBTASKS], axis=-1)
+
+
+def completions(qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The env's ``completed`` and ``completion_rank`` after each step of one episode.
+
+    Args:
+        qpos: ``(T, 30)`` simulator qpos after each step (or the first 30 observation entries).
+
+    Returns:
+        ``(T, 7)`` bool, subtasks done at or before each step (sticky), and ``(T, 7)`` int64
+        ranks: 1 for the first completed, 2 for the second, ... (shared within a step), 0 if not
+        yet. All 7 subtasks count (the env counts only its active ones).
+    """
+    done = np.logical_or.accumulate(subtasks_done(qpos), axis=0)
+    first = np.where(done.any(0), done.argmax(0), -1)  # the step each subtask completed at
+    order = {step: k + 1 for k, step in enumerate(np.unique(first[first >= 0]))}
+    rank_when_done = np.array([order.get(step, 0) for step in first], dtype=np.int64)
+    return done, np.where(done, rank_when_done[None, :], 0).astype(np.int64)
 
 
 def d4rl_goal(subtasks: tuple[str, ...] = SUBTASKS) -> np.ndarray:
@@ -168,9 +182,10 @@ class KitchenEnv(gym.Env, EzPickle):
     | render_mode        | str or None   | None      | None or "rgb_array" |
     | render_size        | tuple of int  | (240, 320) | rendered (height, width) in px |
 
-    Rendering uses its own `mujoco.Renderer` with shadows off and an offscreen buffer of the
-    frame size (gymnasium-robotics' renderer asks for 2560 x 1920 px with 4 shadow-casting
-    lights and runs below 1 frame/s on a CPU).
+    Rendering (headless: ``MUJOCO_GL=egl``, which `kan_policy.envs.kitchen` sets unless it is
+    set) uses its own `mujoco.Renderer` with shadows off and an offscreen buffer of the frame
+    size (gymnasium-robotics' renderer asks for 2560 x 1920 px with 4 shadow-casting lights and
+    runs below 1 frame/s on a CPU).
 
     ```python
     import gymnasium as gym

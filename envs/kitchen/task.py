@@ -13,6 +13,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from kan_policy.envs.task_registry import (
+    DemoSource,
     EpisodeOutcome,
     InfoField,
     LayoutField,
@@ -32,6 +33,8 @@ SUBTASKS = (
     "kettle",
 )
 TERMINATE_AFTER = 5  # completed subtasks that end an episode (the paper's Succ-5)
+#: The subtasks the scripted expert has plans for (not yet: microwave, hinge cabinet, kettle).
+EXPERT_SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet")
 MAX_EPISODE_STEPS = 280  # Diffusion Policy's kitchen max_steps: 22.4 s at 12.5 Hz
 CONTROL_DT = 0.08  # s: frame_skip 40 x MuJoCo timestep 0.002 s
 #: Diffusion Policy's kitchen test seeds 100000..100049 (they draw the observation noise).
@@ -100,5 +103,15 @@ TASK = register_task(
         # v_eps 5 mm/s; the gate 2 cm/s drops the arm's resting samples between subtasks.
         speed_epsilon=0.005,
         min_speed=0.02,
+        # The expert does 4 subtasks (as the human demonstrations): its episodes end there.
+        demos=DemoSource(
+            expert="kan_policy.envs.kitchen.expert:KitchenExpert",
+            importers={
+                "human": "Import Diffusion Policy's kitchen arrays with kan_policy.envs.kitchen."
+                "formats.import_dp_kitchen(folder, root=...) or a D4RL HDF5 file with "
+                "import_d4rl_hdf5(file, root=...)."
+            },
+            env_kwargs={"terminate_after": len(EXPERT_SUBTASKS)},
+        ),
     )
 )

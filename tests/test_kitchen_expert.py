@@ -1,0 +1,51 @@
+"""The scripted kitchen expert: bad subtask lists are refused; a demonstration succeeds."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from kan_policy.envs import get_task
+from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
+from kan_policy.envs.kitchen.expert import KitchenExpert
+from kan_policy.envs.kitchen.task import ENV_ID, EXPERT_SUBTASKS
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"subtasks": ["toaster"]}, "toaster.*valid"),
+        ({"subtasks": ["microwave"]}, "no plan for.*microwave"),
+        ({"n_subtasks": 0}, "n_subtasks"),
+    ],
+)
+def test_bad_subtasks_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        KitchenExpert(0, **kwargs)
+
+
+def test_orders_are_random_and_seeded():
+    orders = {KitchenExpert(seed).order for seed in range(20)}
+    assert len(orders) > 5 and all(sorted(o) == sorted(EXPERT_SUBTASKS) for o in orders)
+    assert KitchenExpert(3).order == KitchenExpert(3).order
+    assert expert_policy_spec(ENV_ID).version == KitchenExpert.VERSION
+
+
+def test_one_subtask_is_completed_smoothly():
+    env = gym.make(ENV_ID, terminate_after=1)
+    success, columns = run_episode(env, KitchenExpert(0, subtasks=["slide cabinet"]), 0)
+    env.close()
+    assert success and len(columns["action"]) < 80
+    assert np.abs(columns["action"]).max() <= 1.0
+    speed = np.linalg.norm(np.diff(columns["next.eef_pos"], axis=0), axis=1) / 0.08
+    assert speed.max() < 1.5  # m/s: no jumps (the Franka reaches about 1.7 m/s)
+
+
+@pytest.mark.slow
+def test_a_whole_demonstration_succeeds():
+    task = get_task(ENV_ID)
+    env = gym.make(ENV_ID, **task.demos.env_kwargs)
+    success, columns = run_episode(env, KitchenExpert(500001), 500001)
+    env.close()
+    assert success and columns["next.num_completed"][-1] == len(EXPERT_SUBTASKS)
