@@ -16,11 +16,17 @@ from hypothesis import strategies as st
 
 from kan_policy.envs import get_task  # registers the ids
 from kan_policy.envs.seeding import SEED_LIMIT
+from kan_policy.envs.task_registry import flatten_observation
 
 
 def fuzzed_env_ids() -> list[str]:
     """Every env id registered under the ``KP/`` namespace (the suite's task list)."""
     return sorted(env_id for env_id in gym.registry if env_id.startswith("KP/"))
+
+
+def _flat(env: gym.Env, obs) -> np.ndarray:
+    """The observation as the flat vector of its task's layout (a dict observation too)."""
+    return flatten_observation(get_task(env.spec.id), obs)
 
 
 def _actions(space: gym.spaces.Box, n: int):
@@ -38,15 +44,15 @@ def _rollout(env: gym.Env, seed: int, actions: list[list[float]]) -> list[np.nda
     obs, info = env.reset(seed=seed)
     keys = set(info)
     assert keys, "reset's info is empty"
-    observations = [obs]
+    observations = [_flat(env, obs)]
     for action in actions:
-        assert obs in env.observation_space and np.isfinite(obs).all(), (obs, action)
+        assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), (obs, action)
         assert set(info) >= keys, set(info)
         obs, _, terminated, truncated, info = env.step(np.asarray(action))
-        observations.append(obs)
+        observations.append(_flat(env, obs))
         if terminated or truncated:
             obs, info = env.reset()
-    assert obs in env.observation_space and np.isfinite(obs).all(), obs
+    assert obs in env.observation_space and np.isfinite(_flat(env, obs)).all(), obs
     return observations
 
 
@@ -84,7 +90,7 @@ def test_huge_finite_action_keeps_a_finite_state(env_id):
     env = gym.make(env_id)
     env.reset(seed=0)
     obs, *_ = env.step(np.resize([1e308, -1e308], env.action_space.shape))
-    assert np.isfinite(obs).all() and obs in env.observation_space
+    assert np.isfinite(_flat(env, obs)).all() and obs in env.observation_space
 
 
 @pytest.mark.parametrize("env_id", [i for i in fuzzed_env_ids() if get_task(i).family == "pusht"])

@@ -9,7 +9,7 @@ import pytest
 from kan_policy.envs import get_task, registered_tasks
 from kan_policy.envs.dataset_catalog import dataset_name, parse_dataset_name
 from kan_policy.envs.demo_collection import collect_demos, expert_policy_spec
-from kan_policy.envs.task_registry import resolve
+from kan_policy.envs.task_registry import flatten_observation, resolve
 
 
 @pytest.mark.parametrize("env_id", registered_tasks())
@@ -18,7 +18,7 @@ def test_entry_matches_its_env(env_id):
     env = gym.make(env_id, disable_env_checker=True)
     try:
         obs, info = env.reset(seed=task.test_start_seed)
-        assert np.asarray(obs).shape == (task.obs_dim,)
+        assert flatten_observation(task, obs).shape == (task.obs_dim,)
         assert env.action_space.shape == (task.action_dim,)
         assert env.spec.max_episode_steps == task.max_episode_steps
         _, _, _, _, info = env.step(env.action_space.sample())
@@ -37,6 +37,18 @@ def test_entry_matches_its_env(env_id):
         assert expert_policy_spec(env_id).version
     if task.plot.goal is not None:
         assert resolve(task.plot.goal)().shape[-1] == 2
+
+
+@pytest.mark.parametrize("env_id", registered_tasks())
+def test_torchrl_rollouts_keep_every_info_field(env_id):
+    # An info key named like a dict observation entry was deleted with it by CatTensors.
+    from kan_policy.envs import make_env
+
+    task = get_task(env_id)
+    rollout = make_env(env_id, seed=task.test_start_seed).rollout(2)
+    for field in task.info_fields:
+        assert ("next", field.key) in rollout.keys(True), field.key
+        assert rollout["next", field.key].shape[1:] == field.shape, field.key
 
 
 def test_pusht_entries_hold_diffusion_policys_values():
