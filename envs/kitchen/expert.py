@@ -16,7 +16,6 @@ from kan_policy.envs.kitchen.arm_control import (
     ArmIK,
     PosePath,
     Segment,
-    arc,
     line,
     minimum_jerk,
     rotation_about,
@@ -33,8 +32,9 @@ OPEN, CLOSED = 0.04, 0.0  # m per finger
 # The handle sits this far in front of the end_effector site when grasped (pads 4.5 cm long).
 GRASP_DEPTH = 0.012  # m
 KNOB_DEPTH = 0.034  # m: the fingertips stop short of the knob's base disc
-KNOB_TURN = -1.4  # rad about the knob joint's axis (the subtask needs about -0.6)
-KNOB_PUSH_RADIUS, KNOB_PUSH_OFFSET = 0.028, 0.03  # m: fingertip above the axis, left of the fin
+#: The knob push (m): the closed fingers' centre starts this far left of the knob axis (clear
+#: of the 2.8 cm fin), this high above it, and moves this far to the right.
+KNOB_PUSH_OFFSET, KNOB_PUSH_HEIGHT, KNOB_PUSH_LENGTH = 0.055, 0.03, 0.1
 SETTLE_STEPS = 3
 INTEGRAL_GAIN, MAX_BIAS = 0.3, 0.15  # per step, rad
 COMPLETION_MARGIN = 0.05  # qpos units inside BONUS_THRESH before letting go
@@ -263,24 +263,24 @@ class KitchenExpert:
         return segments
 
     def _knob(self, subtask: str, site: str, joint: str) -> list[Segment]:
-        """Push the knob's upright fin sideways with the closed fingertips, along its arc."""
+        """Push the upper half of the knob's upright fin sideways (+x) with the closed fingers.
+
+        A push at height ``h`` above the axis turns the fin until the fingers reach its tip,
+        ``acos(h / 4.8 cm)`` rad: 0.9 rad at ``h`` = 3 cm, past the 0.6 rad the subtask needs.
+        """
         pivot, axis = self._joint(joint)
         knob = self._site(site)
-        depth = knob[1] - KNOB_DEPTH  # end_effector y that puts the fingertips on the fin
         on_axis = pivot + np.dot(knob - pivot, axis) * axis
-        contact = on_axis + np.array([-KNOB_PUSH_OFFSET, 0.0, KNOB_PUSH_RADIUS])
-        start = np.array([contact[0], depth, contact[2]])
+        start = on_axis + np.array([-KNOB_PUSH_OFFSET, 0.0, KNOB_PUSH_HEIGHT])
+        start[1] = knob[1] - KNOB_DEPTH  # end_effector y that puts the fingertips on the fin
+        end = start + np.array([KNOB_PUSH_LENGTH, 0.0, 0.0])
         pre = start - np.array([0.0, 0.08, 0.0])
-        turn = arc(start, FORWARD, np.array([on_axis[0], depth, on_axis[2]]), axis, KNOB_TURN)
-
-        def push(s: float) -> tuple[np.ndarray, np.ndarray]:
-            return turn(s)[0], FORWARD  # the fingertips circle the axis; the hand does not turn
-
-        arm, _rotation = self._reach(lambda r: pre, (FORWARD,))
+        arm, rotation = self._reach(lambda r: pre, (FORWARD,))
+        push = line(start, end, rotation, rotation)
         return [
             *self._travel(arm, CLOSED),
-            Segment(line(pre, start, FORWARD, FORWARD), 6, CLOSED),
-            Segment(push, 14, CLOSED, self._done(subtask)),
+            Segment(line(pre, start, rotation, rotation), 9, CLOSED),
+            Segment(push, self._steps(KNOB_PUSH_LENGTH, 0.008), CLOSED, self._done(subtask)),
         ]
 
     def _plan_bottom_burner(self, subtask: str) -> list[Segment]:
