@@ -8,7 +8,7 @@ case are timed round-robin so background load hits all alike; each number is the
 ``--iters`` rounds after warm-up (compilation happens during warm-up), of ``out.sum().backward()``
 with gradients w.r.t. the input and all parameters.
 
-Usage: ``python recipes/benchmarks/kan_layers.py [--threads N] [--iters 20]``
+Usage: ``python recipes/benchmarks/kan_layers.py [--threads N] [--iters 20] [--cases a b c]``
 """
 
 import argparse
@@ -97,6 +97,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--iters", type=int, default=20)
+    parser.add_argument(
+        "--cases", nargs="+", choices=("a", "b", "c"), default=["a", "b", "c"], help="cases to run"
+    )
     args = parser.parse_args()
     if args.iters < 1 or args.threads < 1:
         parser.error("--iters and --threads must be >= 1")
@@ -113,6 +116,8 @@ def main() -> None:
         ("(b) [512,1536]->1536 G5 k4 Mish", 512, 1536, 4, nn.Mish),
     ]
     for name, rows, width, order, act in cases:
+        if name[1] not in args.cases:
+            continue
         result = kan_case(rows, width, order, act, args.iters)
         t = {k: v * 1e3 for k, v in result["times"].items()}
         print(
@@ -121,6 +126,8 @@ def main() -> None:
             f"{result['max_abs_diff']:>11.1e}",
             flush=True,
         )
+    if "c" not in args.cases:
+        return
     x = torch.randn(256, 16, 256, requires_grad=True)
     rational, gelu = GroupRational(num_groups=8, init="gelu"), nn.GELU()
     times = time_round_robin(
