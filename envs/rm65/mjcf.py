@@ -7,13 +7,14 @@ file (mesh or URDF) is used: the links are capsules from each frame's origin to 
 joint housings cylinders along the joint axes.
 
 Assumptions (not official data): centres of mass at the geometric centres of the link primitives,
-inertias of those primitives at the official masses; a 1 kHz-class position servo per joint
-(stiffness, damping, armature below) under the URDF's torque limits, with gravity compensated (as
-the real controller does; ``gravcomp``); the arm does not collide with itself (its controller is
-responsible for that), only with the table and the objects. Gripper: RealMan's gripper model is not
-public in a licensed form, so it is a generic parallel gripper: a 0.06 x 0.11 x 0.05 m palm, two
-box fingers on coupled slide joints (0-0.04 m each, 0-80 mm opening), one position actuator of
-±40 N, and the TCP 0.13 m beyond the flange, between the fingertips.
+inertias of those primitives at the official masses; a stiff, critically damped position servo
+per joint (stiffness and armature below) under the URDF's torque limits, with gravity
+compensated (as the real controller does; ``gravcomp``); the arm does not collide with itself
+(its controller is responsible for that), only with the table and the objects. Gripper:
+RealMan's gripper model is not public in a licensed form, so it is a generic parallel gripper:
+a 0.06 x 0.11 x 0.05 m palm, two box fingers on coupled slide joints (0-0.04 m each, 0-80 mm
+opening), one position actuator of ±40 N, and the TCP 0.13 m beyond the flange, between the
+fingertips.
 """
 
 from __future__ import annotations

@@ -118,7 +118,7 @@ class RM65PushCupEnv(RM65Env):
         )
         distance = rng.uniform(*START_DISTANCE)
         cup = self._target + distance * np.array([np.cos(angle), np.sin(angle)])
-        self.data.mocap_pos[0, :2] = self._target
+        self.data.mocap_pos[self.model.body("target").mocapid[0], :2] = self._target
         qadr = self.model.jnt_qposadr[self.model.joint("cup_free").id]
         self.data.qpos[qadr : qadr + 7] = [*cup, CUP_HALF_HEIGHT, 1.0, 0.0, 0.0, 0.0]
 
