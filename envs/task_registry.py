@@ -78,12 +78,13 @@ class EpisodeOutcome:
     Attributes:
         success: Whether the task was solved.
         score: Per-episode task score in ``[0, 1]``.
-        coverage_max: Largest goal coverage in ``[0, 1]``; ``NaN`` for tasks without one.
+        progress_max: Largest per-step progress in ``[0, 1]`` (Push-T: goal coverage); ``NaN``
+            for tasks without one.
     """
 
     success: bool
     score: float
-    coverage_max: float = math.nan
+    progress_max: float = math.nan
 
 
 #: ``outcome(info)`` with ``info[key]`` the ``(T, *shape)`` values after each step of one episode.
@@ -100,13 +101,18 @@ class DemoSource:
             if the task has none.
         importers: Dataset source name (e.g. ``"human"``) -> how to import it (shown in the
             message when such a dataset is missing).
+        env_kwargs: ``gym.make`` keyword arguments of the env the expert's demonstrations are
+            collected in (e.g. an episode that ends after fewer subtasks than an evaluation's);
+            arguments passed to the collection override them.
     """
 
     expert: str | Callable[..., Any] | None = None
     importers: Mapping[str, str] = field(default_factory=dict)
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "importers", dict(self.importers))
+        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
         if "expert" in self.importers:
             raise ValueError("DemoSource.importers: 'expert' is the scripted expert's source name")
 
