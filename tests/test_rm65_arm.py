@@ -148,3 +148,37 @@ def test_unreachable_targets_leave_the_arm_at_a_finite_pose_inside_the_limits():
     assert np.all(np.isfinite(obs["joint_pos"])) and obs in env.observation_space
     assert np.all(np.abs(arm._command) <= JOINT_LIMITS)
     assert np.all(arm.commanded_tcp_pose()[0] <= WORKSPACE_HIGH + 1e-9)
+
+
+# RealMan's URDF joint frames as MuJoCo converts them (../shared/docs/environments.md §1.4:
+# body pos, quat w x y z, every joint a hinge about its body's z). An independent transcription
+# of the same arm: its flange must coincide with the MDH table's at any joint angles.
+URDF_BODIES = (
+    ((0, 0, 0.2405), (1, 0, 0, 0)),
+    ((0, 0, 0), (0.5, 0.5, -0.5, 0.5)),
+    ((0.256, 0, 0), (0.7071, 0, 0, 0.7071)),
+    ((0, -0.21, 0), (0.7071, 0.7071, 0, 0)),
+    ((0, 0, 0), (0.7071, -0.7071, 0, 0)),
+    ((0, -0.1725, 0), (0.7071, 0.7071, 0, 0)),
+)
+URDF_TOLERANCE = 1e-9  # m: normalising the 4-digit quaternions (0.7071) makes them exact
+
+
+def _urdf_flange_position(q):
+    pose = np.eye(4)
+    for (pos, quat), angle in zip(URDF_BODIES, q):
+        step = np.eye(4)
+        matrix = np.empty(9)
+        mujoco.mju_quat2Mat(matrix, np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat))
+        step[:3, :3], step[:3, 3] = matrix.reshape(3, 3), pos
+        turn = np.eye(4)
+        turn[:2, :2] = [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]
+        pose = pose @ step @ turn
+    return pose[:3, 3]
+
+
+def test_mdh_table_agrees_with_realmans_urdf_frames():
+    for q in _random_configurations(200, seed=2):
+        np.testing.assert_allclose(
+            flange_pose(q)[:3, 3], _urdf_flange_position(q), atol=URDF_TOLERANCE
+        )
