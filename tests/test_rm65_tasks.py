@@ -280,3 +280,27 @@ def test_give_fails_when_the_part_drops_onto_the_table():
         if terminated:
             break
     assert terminated and info["failed"] and not info["is_success"]
+
+
+@pytest.mark.slow
+@pytest.mark.usefixtures("eager_kan", "single_thread")
+@pytest.mark.parametrize("env_id", RM65_IDS)
+def test_a_tiny_policy_trains_and_is_evaluated_on_the_task(env_id, tmp_path):
+    from kan_policy.agents.evaluation.records import load_records_json
+
+    data, run = tmp_path / "data", tmp_path / "run"
+    collect = ["collect", "--env", env_id, "--episodes", "2", "--workers", "1", "--out", str(data)]
+    assert cli.main(collect) == 0
+    settings = {
+        **{"env": env_id, "run_dir": run, "data.root": data, "data.episodes": 2},
+        **{"data.generate": "false", "threads": 1, "model.preset": "tiny", "policy.horizon": 8},
+        **{"policy.n_action_steps": 4, "policy.num_inference_steps": 2, "train.steps": 2},
+        **{"train.batch_size": 4, "train.progress_bar": "false", "logger.backend": ""},
+        **{"optim.warmup_steps": 1, "eval.num_envs": 2, "eval.episodes": 2},
+        "eval.during_training_episodes": 0,
+    }
+    assert cli.main(["train", "kp_c", *(f"{k}={v}" for k, v in settings.items())]) == 0
+    records = load_records_json(run / "eval" / "results.json")
+    task = get_task(env_id)
+    assert {(r.task, r.length_unit, r.dt) for r in records} == {(env_id, "m", task.control_dt)}
+    assert all(r.steps <= task.max_episode_steps for r in records)
