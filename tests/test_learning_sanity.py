@@ -1,7 +1,7 @@
-"""Sanity checks of the learning pipeline on one scripted-expert Push-T demonstration.
+"""Sanity checks of the learning pipeline: replaying a Push-T demo and overfitting one episode.
 
-Both checks are parametrised by ``shift``: the demonstration's observation ``i`` is paired with
-its action ``i + shift``. ``shift=0`` is the pairing the dataset stores and the runner executes
+Both checks are parametrised by ``shift``: observation ``i`` is paired with action ``i + shift``.
+``shift=0`` is the pairing the dataset stores and the runner executes
 (the action chosen from an observation is applied right after it); ``shift=1`` is the classic
 off-by-one between a dataset and a runner, which both checks must catch.
 """
@@ -10,10 +10,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torch import nn
 
 import kan_policy.envs
+from kan_policy.agents.diffusion_policy import DiffusionPolicy
 from kan_policy.agents.evaluation.rollout import evaluate_policy
+from kan_policy.agents.policy_config import DiffusionPolicyConfig
+from kan_policy.agents.training.assembly import TrainingSettings, assemble_offline_training
 from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
 from kan_policy.envs.task_registry import get_task
 
@@ -21,6 +25,8 @@ ENV_ID = "KP/PushT-v0"  # 5-D state observation: agent (x, y), block (x, y, angl
 DEMO_SEED = 0  # reset seed of the first demonstration of a collection with seed 0
 N_OBS_STEPS, N_ACTION_STEPS = 2, 4
 REPLAY_TOLERANCE_PX = 0.5  # largest deviation of a replayed agent path from the recorded one
+# Largest executed-action error after overfitting (measured: 26 aligned, about 200 shifted).
+OVERFIT_TOLERANCE = 50.0
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +100,62 @@ def test_replaying_the_demonstration_through_the_runner_reproduces_it(demonstrat
     deviation = np.abs(record.positions[:steps] - recorded_path[:steps]).max()
     reproduced = record.success and deviation < REPLAY_TOLERANCE_PX
     assert reproduced == (shift == 0), (record.success, deviation, record.steps)
+
+
+# ----------------------------------------------------------------------------- overfitting
+
+
+def alternating_episode(length: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(observations (L + 1, 5), actions (L + 1, 2))`` whose actions flip sign every step.
+
+    Observation ``t`` carries the step's parity, so the action chosen from it is predictable;
+    a one-step misalignment swaps ``+100`` and ``-100`` (an error of about 200).
+    """
+    t = torch.arange(length + 1, dtype=torch.float32)
+    parity = torch.where(t % 2 == 0, 1.0, -1.0)
+    observations = torch.stack([t / length, parity, *torch.zeros(3, length + 1)], dim=-1)
+    return observations, torch.stack([100 * parity + t, -50 * parity], dim=-1)
+
+
+@pytest.mark.usefixtures("single_thread")
+@pytest.mark.parametrize("shift", [0, 1])
+def test_a_policy_overfit_on_one_episode_executes_the_actions_of_its_observations(shift):
+    """Window sampler -> loss -> Trainer -> sampling -> chunk slicing keep obs/action aligned."""
+    length = 32
+    observations, actions = alternating_episode(length)
+    obs, act = paired(observations.numpy(), actions.numpy(), shift)
+    rows = TensorDict(
+        {
+            "observation": torch.as_tensor(obs[:length]),
+            "action": torch.as_tensor(act[:length]),
+            "episode": torch.zeros(length, dtype=torch.long),
+        },
+        batch_size=[length],
+    )
+    torch.manual_seed(0)
+    config = DiffusionPolicyConfig(
+        denoiser="dp_c",
+        preset="tiny",
+        obs_dim=5,
+        action_dim=2,
+        horizon=8,
+        n_obs_steps=N_OBS_STEPS,
+        n_action_steps=N_ACTION_STEPS,
+        prediction_type="sample",
+        num_inference_steps=4,
+    )
+    policy = DiffusionPolicy(config)
+    policy.fit_normalizer(rows["observation"], rows["action"])
+    settings = TrainingSettings(
+        steps=80, batch_size=32, lr=3e-3, warmup_steps=10, progress_bar=False
+    )
+    assemble_offline_training(policy, rows, settings, seed=0).trainer.train()
+
+    policy.eval()
+    policy.set_sampling_seed(0)
+    steps = torch.arange(N_OBS_STEPS - 1, length - N_ACTION_STEPS)
+    history = torch.stack([observations[steps + k - 1] for k in range(N_OBS_STEPS)], dim=1)
+    _, chunk = policy(history)
+    expected = torch.stack([actions[steps + k] for k in range(N_ACTION_STEPS)], dim=1)
+    worst_error = (chunk - expected).norm(dim=-1).max().item()  # the flip costs ~200
+    assert (worst_error < OVERFIT_TOLERANCE) == (shift == 0), worst_error
