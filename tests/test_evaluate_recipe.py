@@ -212,7 +212,7 @@ def _garbage(snapshot, tmp_path):
 
 
 def _unsupported_env(snapshot, tmp_path):
-    return save_tiny_snapshot(tmp_path / "other.ckpt", env_id="KP/Lift-v0")
+    return save_tiny_snapshot(tmp_path / "other.ckpt", env_id="KP/Unregistered-v0")
 
 
 def _wrong_obs_size(snapshot, tmp_path):
@@ -226,7 +226,10 @@ def _wrong_obs_size(snapshot, tmp_path):
         (_garbage, "not a readable kan-policy policy snapshot"),
         (lambda s, t: t / "missing.ckpt", "checkpoint not found"),
         (lambda s, t: t, "without snapshots/last.ckpt"),
-        (_unsupported_env, "trained for env 'KP/Lift-v0': env_id 'KP/Lift-v0' is not a registered"),
+        (
+            _unsupported_env,
+            "trained for env 'KP/Unregistered-v0': env_id 'KP/Unregistered-v0' is not a registered",
+        ),
         (_wrong_obs_size, "obs/action sizes (20, 2) but KP/PushT-v0 has (5, 2)"),
     ],
     ids=["truncated", "garbage", "missing", "folder-without-snapshot", "other-env", "obs-size"],
