@@ -101,12 +101,17 @@ def test_d4rl_hdf5_import(tmp_path, episodes):
         import_d4rl_hdf5(tmp_path / "nope.hdf5", root=tmp_path)
 
 
-def test_a_demos_recorded_completions_are_rederived_from_its_observations(tmp_path):
-    # One expert episode that ends at its first subtask (the collection's env_kwargs override).
-    path = collect_demos(
-        ENV_ID, 1, root=tmp_path, workers=1, env_kwargs={"terminate_after": 1}, progress=False
+@pytest.fixture(scope="module")
+def expert_demo(tmp_path_factory):
+    """One expert episode that ends at its first subtask (the collection's env_kwargs override)."""
+    root = tmp_path_factory.mktemp("kitchen")
+    return collect_demos(
+        ENV_ID, 1, root=root, workers=1, env_kwargs={"terminate_after": 1}, progress=False
     )
-    rows, metadata = read_dataset(path)
+
+
+def test_a_demos_recorded_completions_are_rederived_from_its_observations(expert_demo):
+    rows, metadata = read_dataset(expert_demo)
     assert metadata["collection"]["env_kwargs"] == {"terminate_after": 1}
     recorded = rows["next", "completed"].numpy()
     assert recorded[-1].sum() == 1 and not recorded[0].any()
@@ -116,3 +121,29 @@ def test_a_demos_recorded_completions_are_rederived_from_its_observations(tmp_pa
     # The exact simulator state agrees too (the state column is the qpos before each step).
     exact, _ = completions(rows["state"][1:, :30].numpy())
     np.testing.assert_array_equal(exact, recorded[:-1])
+
+
+def test_minari_export_then_import_keeps_the_episode(tmp_path, expert_demo, monkeypatch):
+    minari = pytest.importorskip("minari")
+    from kan_policy.envs.kitchen.minari_format import export_minari, import_minari
+
+    data_path = tmp_path / "minari"
+    export_minari(expert_demo, "kp/kitchen/expert-v0", data_path=data_path)
+    rows, _ = read_dataset(expert_demo)
+    n = len(rows)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(data_path))
+    episode = next(minari.load_dataset("kp/kitchen/expert-v0").iterate_episodes())
+    # Minari's D4RL kitchen schema: a 59-D observation and per-subtask goals, T + 1 of them.
+    assert episode.observations["observation"].shape == (n + 1, 59)
+    assert set(episode.observations["desired_goal"]) == set(SUBTASKS)
+    np.testing.assert_array_equal(episode.actions, rows["action"].numpy())
+
+    monkeypatch.delenv("MINARI_DATASETS_PATH")
+    back = import_minari("kp/kitchen/expert-v0", data_path=data_path, root=tmp_path)
+    imported, metadata = read_dataset(back)
+    assert metadata["origin"] == "Minari kp/kitchen/expert-v0" and len(imported) == n
+    np.testing.assert_allclose(
+        imported["observation"][:, :30].numpy(), rows["state"][:, :30].numpy(), atol=1e-6
+    )
+    np.testing.assert_array_equal(imported["observation"][:, 30:], rows["observation"][:, 30:])
+    np.testing.assert_array_equal(imported["next", "completed"], rows["next", "completed"])

@@ -85,7 +85,7 @@ def import_dp_kitchen(
         raise ValueError(f"{folder}: existence_mask must mark a non-empty prefix of every episode")
     episodes = [(observations[i, :n], actions[i, :n]) for i, n in enumerate(lengths)]
     origin = {"origin": "Diffusion Policy kitchen arrays", "path": str(folder.resolve())}
-    return _write(episodes, origin, root, name)
+    return write_imported(episodes, origin, root, name)
 
 
 def import_d4rl_hdf5(
@@ -122,7 +122,9 @@ def import_d4rl_hdf5(
         ends = np.append(ends, n)
     starts = np.concatenate([[0], ends[:-1]])
     episodes = [(observations[a:b], actions[a:b]) for a, b in zip(starts, ends)]
-    return _write(episodes, {"origin": "D4RL HDF5", "path": str(file.resolve())}, root, name)
+    return write_imported(
+        episodes, {"origin": "D4RL HDF5", "path": str(file.resolve())}, root, name
+    )
 
 
 def _check_layout(
@@ -148,12 +150,21 @@ def _check_layout(
             raise ValueError(f"{where}: {label} hold NaN or inf values")
 
 
-def _write(
+def write_imported(
     episodes: list[tuple[np.ndarray, np.ndarray]],
     origin: dict,
     root: str | os.PathLike | None,
     name: str | None,
 ) -> Path:
+    """Write imported episodes as the ``kp:`` dataset ``ROOT/<name>`` (``kitchen_human``).
+
+    Args:
+        episodes: ``(observations, actions)`` per episode: 60-D observations ``(T, 60)``, or
+            ``(T + 1, 60)`` with the final one, and actions ``(T, 9)``.
+        origin: Metadata fields naming the source.
+        root: Dataset root.
+        name: Dataset name.
+    """
     model_tools = _KitchenKinematics()
     columns = [_episode_columns(obs, act, model_tools) for obs, act in episodes]
     metadata = {
@@ -206,8 +217,11 @@ def _episode_columns(
     from kan_policy.envs.kitchen.env import completions  # MuJoCo: only when importing
 
     observation = observation.astype(np.float64)
-    n = len(observation)
-    following = observation[np.minimum(np.arange(1, n + 1), n - 1)]
+    n = len(action)
+    if len(observation) == n + 1:  # the final observation is stored
+        observation, following = observation[:-1], observation[1:]
+    else:  # the last row repeats itself
+        following = observation[np.minimum(np.arange(1, n + 1), n - 1)]
     qpos = observation[:, :QPOS_DIM]
     completed, rank = completions(following[:, :QPOS_DIM])
     count = completed.sum(1)

@@ -108,8 +108,9 @@ TASK = register_task(
             expert="kan_policy.envs.kitchen.expert:KitchenExpert",
             importers={
                 "human": "Import Diffusion Policy's kitchen arrays with kan_policy.envs.kitchen."
-                "formats.import_dp_kitchen(folder, root=...) or a D4RL HDF5 file with "
-                "import_d4rl_hdf5(file, root=...)."
+                "formats.import_dp_kitchen(folder, root=...), a D4RL HDF5 file with "
+                "import_d4rl_hdf5(file, root=...) or a local Minari dataset with "
+                "kan_policy.envs.kitchen.minari_format.import_minari(dataset_id, root=...)."
             },
             env_kwargs={"terminate_after": len(EXPERT_SUBTASKS)},
         ),
