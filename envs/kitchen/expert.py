@@ -8,7 +8,6 @@ from collections.abc import Callable, Sequence
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium_robotics.envs.franka_kitchen.kitchen_env import BONUS_THRESH
 
 from kan_policy.envs.kitchen.arm_control import (
     ARM_DOF,
@@ -20,7 +19,7 @@ from kan_policy.envs.kitchen.arm_control import (
     minimum_jerk,
     rotation_about,
 )
-from kan_policy.envs.kitchen.env import subtask_distance
+from kan_policy.envs.kitchen.env import BONUS_THRESH, subtask_distance
 from kan_policy.envs.kitchen.task import (
     CONTROL_DT,
     EXPERT_SUBTASKS,
