@@ -78,7 +78,13 @@ from kan_policy.agents.training.config_schema import validate
 from kan_policy.agents.training.hydra_entry import compose_config
 from kan_policy.agents.training.offline_run import run
 from kan_policy.agents.training.run_setup import make_demonstrations
-from kan_policy.agents.variants import VARIANTS, comparison_pairs, table_variants, variant_label
+from kan_policy.agents.variants import (
+    VARIANTS,
+    comparison_pairs,
+    get_variant,
+    table_variants,
+    variant_label,
+)
 from kan_policy.envs.task_registry import get_task
 from kan_policy.modules.denoiser_factory import PRESET_NAMES
 
@@ -461,21 +467,35 @@ def describe_demonstrations(cfg: DictConfig) -> str:
     )
 
 
+def describe_sampling(cfg: DictConfig) -> str:
+    """How one run's snapshots act: weights (EMA or raw) and, for diffusion, the sampler."""
+    weights = "EMA weights" if cfg.train.ema_max_decay > 0 else "raw weights"
+    family = get_variant(cfg.model.name).policy_type
+    if family != "diffusion":
+        return f"{variant_label(cfg.model.name)}: {family} sampling, {weights}"
+    steps = f"{cfg.policy.num_inference_steps} {cfg.policy.sampler.upper()} steps"
+    return f"{variant_label(cfg.model.name)}: {steps}, {weights}"
+
+
 def describe_settings(
-    plan: ComparisonPlan, cfg: DictConfig, clock: WallClock, demonstrations: str
+    plan: ComparisonPlan,
+    configs: Mapping[tuple[str, int], DictConfig],
+    clock: WallClock,
+    demonstrations: str,
 ) -> list[str]:
     """Markdown lines stating data, budget, seeds, test protocol and wall time of the table."""
+    cfg = next(iter(configs.values()))
+    sampling = {describe_sampling(c) for c in configs.values()}
     return [
         f"- Task: {cfg.env}; data: {demonstrations}.",
         f"- Budget: {cfg.train.steps} steps, batch {cfg.train.batch_size}, preset "
         f"`{plan.preset}`, training seeds {', '.join(map(str, plan.seeds))}; "
-        f"{plan.snapshots} snapshots per run (every {cfg.train.eval_interval} steps, EMA "
-        f"weights), top-k k={plan.top_k}.",
+        f"{plan.snapshots} snapshots per run (every {cfg.train.eval_interval} steps), "
+        f"top-k k={plan.top_k}.",
         f"- Test: {plan.evaluation.episodes} episodes per snapshot, seeds "
         f"{plan.evaluation.start_seed}..{plan.evaluation.seeds[-1]}, cap "
         f"{plan.evaluation.max_steps} steps (dt {get_task(cfg.env).control_dt:g} s), "
-        f"{cfg.policy.num_inference_steps} "
-        f"{cfg.policy.sampler.upper()} steps, sampling seed 0.",
+        f"sampling seed 0; {'; '.join(sorted(sampling))}.",
         f"- Wall time: {clock.total / 60:.1f} min summed over sessions and parallel processes "
         f"(training and final evaluation {clock.training / 60:.1f} min, earlier snapshots "
         f"{clock.evaluation / 60:.1f} min; {clock.sessions} session(s)) on {plan.device} "
@@ -658,7 +678,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         clock = session.add_to(clock_path)
     first = next(iter(configs.values()))
-    settings_lines = describe_settings(plan, first, clock, describe_demonstrations(first))
+    settings_lines = describe_settings(plan, configs, clock, describe_demonstrations(first))
     methods = [variant_label(v) for v in plan.variants]
     text = write_comparison(
         records,
