@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import sys
 
 import pytest
@@ -116,6 +117,24 @@ def test_bad_family_settings_fail_at_validation():
         validate(compose_config("ibc", ["policy.horizon=16"]))
     with pytest.raises(ValueError, match=r"bet\.temperature must be > 0"):
         validate(compose_config("bet_groupkan", ["bet.temperature=0"]))
+
+
+@pytest.mark.parametrize(
+    ("variant", "override"),
+    [
+        ("bet", "policy.num_inference_steps=100"),
+        ("ibc", "policy.prediction_type=epsilon"),
+        ("bet", "ibc.dfo_iters=7"),
+        ("dp_c", "bet.num_bins=12"),
+        ("kp_t", "ibc.train_negatives=65"),
+    ],
+)
+def test_settings_of_another_family_are_refused_not_ignored(variant, override):
+    from kan_policy.agents.training.config_schema import validate
+
+    key = override.partition("=")[0]
+    with pytest.raises(ValueError, match=rf"{re.escape(key)}: not used by model\.name={variant}"):
+        validate(compose_config(variant, [override]))
 
 
 #: Tiny sizes of the training smoke runs (Hydra overrides).

@@ -27,6 +27,10 @@ N_OBS_STEPS, N_ACTION_STEPS = 2, 4
 REPLAY_TOLERANCE_PX = 0.5  # largest deviation of a replayed agent path from the recorded one
 # Largest executed-action error after overfitting (measured: 26 aligned, about 200 shifted).
 OVERFIT_TOLERANCE = 50.0
+# Optimisation steps to overfit the episode, per denoiser: the transformer (N(0, 0.02) init,
+# pre-LN) needs more than the U-Net (measured with lr 3e-3: 26 / 17 aligned, ~240 shifted; at 80
+# steps the tiny transformer still errs by ~230 aligned).
+OVERFIT_STEPS = {"dp_c": 80, "dp_t": 400}
 
 
 @pytest.fixture(scope="module")
@@ -118,9 +122,13 @@ def alternating_episode(length: int) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @pytest.mark.usefixtures("single_thread")
+@pytest.mark.parametrize("denoiser", sorted(OVERFIT_STEPS))
 @pytest.mark.parametrize("shift", [0, 1])
-def test_a_policy_overfit_on_one_episode_executes_the_actions_of_its_observations(shift):
-    """Window sampler -> loss -> Trainer -> sampling -> chunk slicing keep obs/action aligned."""
+def test_a_policy_overfit_on_one_episode_executes_the_actions_of_its_observations(shift, denoiser):
+    """Window sampler -> loss -> Trainer -> sampling -> chunk slicing keep obs/action aligned.
+
+    The transformer also checks its causal memory mask: action token t sees observations <= t.
+    """
     length = 32
     observations, actions = alternating_episode(length)
     obs, act = paired(observations.numpy(), actions.numpy(), shift)
@@ -134,7 +142,7 @@ def test_a_policy_overfit_on_one_episode_executes_the_actions_of_its_observation
     )
     torch.manual_seed(0)
     config = DiffusionPolicyConfig(
-        denoiser="dp_c",
+        denoiser=denoiser,
         preset="tiny",
         obs_dim=5,
         action_dim=2,
@@ -147,7 +155,7 @@ def test_a_policy_overfit_on_one_episode_executes_the_actions_of_its_observation
     policy = DiffusionPolicy(config)
     policy.fit_normalizer(rows["observation"], rows["action"])
     settings = TrainingSettings(
-        steps=80, batch_size=32, lr=3e-3, warmup_steps=10, progress_bar=False
+        steps=OVERFIT_STEPS[denoiser], batch_size=32, lr=3e-3, warmup_steps=10, progress_bar=False
     )
     assemble_offline_training(policy, rows, settings, seed=0).trainer.train()
 

@@ -132,7 +132,12 @@ class ComparisonPlan:
 
     def run_dir(self, variant: str, seed: int) -> Path:
         """Folder of one training run."""
-        return self.out / "runs" / variant / f"seed{seed}"
+        return run_folder(self.out, variant, seed)
+
+
+def run_folder(out: Path, variant: str, seed: int) -> Path:
+    """``out/runs/<variant>/seed<seed>``: where a comparison (or a learning curve) keeps a run."""
+    return out / "runs" / variant / f"seed{seed}"
 
 
 # ----------------------------------------------------------------------------- training

@@ -76,6 +76,10 @@ class IBCSection:
 
 #: Policy family -> its own section of the schema (families not listed have none).
 FAMILY_SECTIONS = {"bet": "bet", "ibc": "ibc"}
+#: Family -> the ``policy.*`` keys only it reads (the chunk sizes are every family's).
+FAMILY_POLICY_KEYS = {
+    "diffusion": ("num_train_timesteps", "num_inference_steps", "sampler", "prediction_type")
+}
 
 
 @dataclass
@@ -105,7 +109,7 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 4000
+    steps: int = 6000
     batch_size: int = 256  # Diffusion Policy's
     log_interval: int = 100
     checkpoint_interval: int = 500
@@ -249,7 +253,39 @@ def validate(cfg: Any) -> None:
     except ValueError as error:
         raise ValueError(f"data.collect_seed: {error}") from None
     check_device(cfg.device, "device")
+    check_no_other_family_settings(cfg, family)
     check_policy_settings(cfg, family)
+
+
+def check_no_other_family_settings(cfg: Any, family: str) -> None:
+    """Refuse settings of another policy family, which the run would silently ignore.
+
+    A BET run with ``policy.num_inference_steps=100`` or a DP-C run with ``bet.num_bins=32``
+    means the user expected a change that would not happen. A setting counts as given when it
+    differs from the schema's default.
+
+    Raises:
+        ValueError: Naming the settings, the variant and its family.
+    """
+    given = []
+    sections = {"policy": PolicyConfig(), "bet": BETSection(), "ibc": IBCSection()}
+    for other, keys in FAMILY_POLICY_KEYS.items():
+        if other != family:
+            given += [
+                f"policy.{k}" for k in keys if cfg.policy[k] != getattr(sections["policy"], k)
+            ]
+    for other, section in FAMILY_SECTIONS.items():
+        if other != family:
+            defaults = sections[section]
+            given += [
+                f"{section}.{k}" for k, v in cfg[section].items() if v != getattr(defaults, k)
+            ]
+    if given:
+        raise ValueError(
+            f"{', '.join(given)}: not used by model.name={cfg.model.name} ({family} policy); "
+            "remove them (in `kan-policy compare`, prefix an override with its variant, e.g. "
+            "'dp_c:policy.num_inference_steps=100')"
+        )
 
 
 def check_policy_settings(cfg: Any, family: str) -> None:

@@ -5,11 +5,16 @@ Each variant trains once with its recipe config (``kan-policy train``; resumable
 (``eval.validation_start_seed``, never the test seeds: the curve may be used to choose a budget),
 and the recipe itself tests the final one on the task's test seeds. Writes to ``--out``:
 ``learning_curve.csv`` (one row per variant and snapshot: step, training seconds from the
-snapshot's clock, success, score), ``learning_curve.png`` and ``runs/<variant>/`` (the runs and
-their evaluations). Rerunning the same command resumes training and evaluation.
+snapshot's clock, success, score), ``learning_curve.png`` and ``runs/<variant>/seed<seed>/`` (the
+runs and their evaluations; the layout of ``kan-policy compare``, so ``--out`` of a comparison
+draws the curves of its runs without training them again). Rerunning the same command resumes
+training and evaluation. ``--label`` names a set of settings in the CSV and plot (e.g. Diffusion
+Policy's own settings); ``--also`` adds the rows of earlier CSVs to the plot.
 
-    python recipes/benchmarks/learning_curve.py --variants kp_c dp_c --snapshots 4
-    python recipes/benchmarks/learning_curve.py --variants kp_c --override train.steps=8000
+    python recipes/benchmarks/learning_curve.py --variants kp_c dp_c --snapshots 5
+    python recipes/benchmarks/learning_curve.py --variants dp_c --label "DP settings" \
+        --out outputs/curve_dp --override policy.prediction_type=epsilon --override optim.lr=1e-4 \
+        --also outputs/learning_curve/learning_curve.csv
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from kan_policy.agents.evaluation.comparison import final_records_path
+from kan_policy.agents.evaluation.comparison import final_records_path, run_folder
 from kan_policy.agents.evaluation.snapshot_evaluation import (
     EvaluationSettings,
     ResultsFolder,
@@ -42,7 +47,7 @@ FIELDS = ("variant", "step", "train_minutes", "success", "score", "episodes", "s
 
 def train_with_snapshots(variant: str, args: argparse.Namespace) -> Path:
     """Train (or resume) ``variant``; returns its run folder."""
-    run_dir = args.out / "runs" / variant
+    run_dir = run_folder(args.out, variant, args.seed)
     cfg = compose_config(
         variant,
         [
@@ -76,7 +81,7 @@ def curve_rows(variant: str, run_dir: Path, args: argparse.Namespace) -> list[di
         seconds = load_snapshot_seconds(path)
         rows.append(
             {
-                "variant": variant_label(variant),
+                "variant": variant_label(variant) + (f" ({args.label})" if args.label else ""),
                 "step": snapshot.labels.checkpoint_step,
                 "train_minutes": round(seconds / 60, 2) if seconds is not None else "",
                 "success": sum(r.success for r in records) / len(records),
@@ -92,6 +97,20 @@ def load_snapshot_seconds(path: Path) -> float | None:
     """The snapshot's training clock (``info.train_seconds``), if it has one."""
     seconds = read_snapshot_metadata(path).get("info", {}).get("train_seconds")
     return None if seconds is None else float(seconds)
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a ``learning_curve.csv`` with numeric step, success and score."""
+    with path.open(newline="") as file:
+        return [
+            {
+                **row,
+                "step": int(row["step"]),
+                "success": float(row["success"]),
+                "score": float(row["score"]),
+            }
+            for row in csv.DictReader(file)
+        ]
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -127,6 +146,10 @@ def main() -> None:
     parser.add_argument(
         "--override", action="append", default=[], help="Hydra override for every variant"
     )
+    parser.add_argument("--label", default="", help="name of these settings in the CSV and plot")
+    parser.add_argument(
+        "--also", nargs="+", type=Path, default=[], help="earlier learning_curve.csv files to plot"
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
     for name in ("snapshots", "episodes", "num_envs"):
@@ -141,7 +164,10 @@ def main() -> None:
         writer = csv.DictWriter(file, fieldnames=FIELDS)
         writer.writeheader()
         writer.writerows(rows)
-    plot(rows, args.out / "learning_curve.png")
+    plot(
+        rows + [row for path in args.also for row in read_rows(path)],
+        args.out / "learning_curve.png",
+    )
     for row in rows:
         print(row)
     print(f"wrote {args.out / 'learning_curve.csv'} and {args.out / 'learning_curve.png'}")
