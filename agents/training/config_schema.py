@@ -109,7 +109,7 @@ class OptimConfig:
 class TrainConfig:
     """Length and bookkeeping of the run (intervals in optimisation steps)."""
 
-    steps: int = 6000
+    steps: int = 4000
     batch_size: int = 256  # Diffusion Policy's
     log_interval: int = 100
     checkpoint_interval: int = 500

@@ -16,7 +16,7 @@ policy:
 
 optim:
   # MinGPT's optimizer in Diffusion Policy's BET: AdamW lr 1e-4, betas (0.9, 0.95), weight decay
-  # 0.1, gradient clip 1.0, 500 warm-up steps. At the cpu budget (6k steps of batch 256) lr 1e-3
+  # 0.1, gradient clip 1.0, 500 warm-up steps. At the cpu budget (4k steps of batch 256) lr 1e-3
   # learns faster; pass optim.lr=1.0e-4 for Diffusion Policy's value.
   lr: 1.0e-3
   betas: [0.9, 0.95]

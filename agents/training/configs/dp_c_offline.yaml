@@ -10,7 +10,7 @@ model:
 
 optim:
   # ConditionalUnet1D (Diffusion Policy): AdamW betas (0.95, 0.999), weight decay 1e-6, lr 1e-4
-  # over 200k+ steps of batch 256. At the cpu budget (6k steps of batch 256, x0 prediction) lr 1e-3
+  # over 200k+ steps of batch 256. At the cpu budget (4k steps of batch 256, x0 prediction) lr 1e-3
   # learns faster; pass optim.lr=1.0e-4 for Diffusion Policy's value.
   lr: 1.0e-3
   betas: [0.95, 0.999]
