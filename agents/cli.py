@@ -34,7 +34,12 @@ def add_collect_arguments(parser: argparse.ArgumentParser) -> None:
         choices=registered_tasks(),
         help=f"registered task (default: {default_task_id()})",
     )
-    parser.add_argument("--episodes", type=int, default=200, help="successful episodes wanted")
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="successful episodes wanted (default: the recipes' data.episodes for the task)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="collection seed (>= 0)")
     parser.add_argument("--out", default=None, help="dataset root (default: project data root)")
     parser.add_argument("--name", default=None, help="dataset name (default: per env id)")
@@ -48,11 +53,14 @@ def run_collect(args: argparse.Namespace) -> int:
     """Collect scripted-expert demonstrations (resumable: rerun the same command)."""
     root = args.out if args.out is not None else default_dataset_root()
     name = args.name if args.name is not None else dataset_name(args.env)
+    from kan_policy.agents.training.config_schema import task_demo_count
+
+    episodes = args.episodes if args.episodes is not None else task_demo_count(args.env)
     start = time.perf_counter()
     try:
         path = collect_demos(
             args.env,
-            args.episodes,
+            episodes,
             seed=args.seed,
             root=root,
             name=name,

@@ -163,6 +163,10 @@ class TaskSpec:
         min_speed: Speed gate of the gated curvature, ``length_unit``/s.
         demos: Where demonstrations come from.
         plot: What trajectory plots draw.
+        training_defaults: Offline-recipe settings of this task, as dotted keys of the recipe
+            schema (``{"policy.n_action_steps": 8, "data.episodes": 200}``): they replace the
+            schema's defaults where neither the variant's config file nor the user sets the key
+            (checked against the schema when a recipe composes its config).
     """
 
     env_id: str
@@ -186,9 +190,11 @@ class TaskSpec:
     demo_info_keys: tuple[str, ...] | None = None
     demos: DemoSource = field(default_factory=DemoSource)
     plot: PlotSpec = field(default_factory=PlotSpec)
+    training_defaults: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", dict(self.kwargs))
+        object.__setattr__(self, "training_defaults", dict(self.training_defaults))
         if self.demo_info_keys is None:
             object.__setattr__(self, "demo_info_keys", tuple(f.key for f in self.info_fields))
         for name in ("observation", "action", "info_fields", "state_keys", "demo_info_keys"):
@@ -206,6 +212,12 @@ class TaskSpec:
         for name in ("speed_epsilon", "min_speed"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{where}: {name} must be >= 0, got {getattr(self, name)!r}")
+        for key in self.training_defaults:
+            if not isinstance(key, str) or "." not in key or "=" in key or key != key.strip():
+                raise ValueError(
+                    f"{where}: training_defaults keys must be dotted recipe keys such as "
+                    f"'data.episodes', got {key!r}"
+                )
         if not self.observation or not self.action:
             raise ValueError(f"{where}: observation and action layouts must not be empty")
         for layout in ("observation", "action"):

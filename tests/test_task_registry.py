@@ -82,6 +82,8 @@ def test_unregistered_ids_name_the_registered_ones(call):
         ({"test_episodes": 0}, "test_episodes"),
         ({"observation": ()}, "observation"),
         ({"dataset_name": "a b"}, "dataset_name"),
+        ({"training_defaults": {"episodes": 3}}, "training_defaults keys must be dotted"),
+        ({"training_defaults": {"data.episodes=3": 3}}, "training_defaults keys must be dotted"),
     ],
 )
 def test_bad_specs_are_refused(change, message):

@@ -7,11 +7,13 @@ misspelled override such as ``train.stpes=10`` fails before any work starts. Sem
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any
 
 import torch
 from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
 
 from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.ibc_config import IBCPolicyConfig
@@ -166,6 +168,42 @@ class OfflineConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
+    """Apply the task's :attr:`TaskSpec.training_defaults` to ``cfg`` in place.
+
+    A task's value replaces a key's value only while that is still the schema's default (the
+    variant's config file did not set it, e.g. BET's one executed action) and the user did not
+    give the key. An empty ``env`` becomes the default task first.
+
+    Args:
+        cfg: A composed recipe config.
+        given: The user's Hydra overrides (``key=value``, also ``+key=`` / ``~key``).
+
+    Raises:
+        ValueError: A task default names a key the schema does not have.
+    """
+    if not cfg.env:
+        cfg.env = default_task_id()
+    task = get_task(cfg.env)
+    given_keys = {item.partition("=")[0].lstrip("+~") for item in given}
+    schema = OmegaConf.structured(OfflineConfig)
+    for key, value in task.training_defaults.items():
+        if OmegaConf.select(schema, key, default=_MISSING_KEY) is _MISSING_KEY:
+            raise ValueError(
+                f"task {task.env_id!r}: training_defaults key {key!r} is not a recipe key"
+            )
+        if key not in given_keys and OmegaConf.select(cfg, key) == OmegaConf.select(schema, key):
+            OmegaConf.update(cfg, key, value, merge=False)
+
+
+_MISSING_KEY = object()
+
+
+def task_demo_count(env_id: str) -> int:
+    """The recipes' ``data.episodes`` for ``env_id`` (its task's default, else the schema's)."""
+    return get_task(env_id).training_defaults.get("data.episodes", DataConfig.episodes)
 
 
 def register_schema() -> None:

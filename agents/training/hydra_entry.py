@@ -14,9 +14,10 @@ from pathlib import Path
 
 import hydra
 from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from kan_policy.agents.training.config_schema import register_schema
+from kan_policy.agents.training.config_schema import apply_task_defaults, register_schema
 from kan_policy.agents.training.data_parallel import run_data_parallel
 from kan_policy.agents.training.offline_run import run
 from kan_policy.agents.variants import get_variant
@@ -28,7 +29,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
     """The config of ``variant`` with Hydra ``key=value`` overrides (unknown keys are errors).
 
-    The variant's config file (:attr:`Variant.config`) with ``model.name`` set to ``variant``.
+    The variant's config file (:attr:`Variant.config`) with ``model.name`` set to ``variant``,
+    then the task's own training defaults (:func:`apply_task_defaults`).
 
     Raises:
         ValueError: ``variant`` is not in the variant table (the message lists the variants).
@@ -36,7 +38,9 @@ def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
     entry = get_variant(variant)
     register_schema()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose(config_name=entry.config, overrides=[f"model.name={entry.name}", *overrides])
+        cfg = compose(config_name=entry.config, overrides=[f"model.name={entry.name}", *overrides])
+    apply_task_defaults(cfg, overrides)
+    return cfg
 
 
 def train(cfg: DictConfig) -> dict | None:
@@ -57,6 +61,7 @@ def hydra_main(config_name: str) -> Callable[[], None]:
 
     @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name=config_name)
     def main(cfg: DictConfig) -> None:
+        apply_task_defaults(cfg, HydraConfig.get().overrides.task)
         train(cfg)
 
     return main

@@ -114,5 +114,7 @@ TASK = register_task(
             },
             env_kwargs={"terminate_after": len(EXPERT_SUBTASKS)},
         ),
+        # Diffusion Policy's low-dim kitchen runs execute 8 of 16 actions on D4RL's 566 demos.
+        training_defaults={"policy.n_action_steps": 8, "data.episodes": 566},
     )
 )

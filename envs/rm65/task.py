@@ -106,6 +106,7 @@ PUSH_CUP_TASK = register_task(
         state_keys=("tcp_position", "cup_position"),
         outcome=success_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:PushCupExpert"),
+        training_defaults={"data.episodes": 410},  # the paper's dataset size
         **_COMMON,
     )
 )
@@ -136,6 +137,7 @@ SORT_TASK = register_task(
         state_keys=("tcp_position", "object_position"),
         outcome=sort_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:SortExpert"),
+        training_defaults={"data.episodes": 600},  # the paper's dataset size
         **_COMMON,
     )
 )
@@ -166,6 +168,7 @@ GIVE_TASK = register_task(
         state_keys=("tcp_position", "part_position", "hand_position"),
         outcome=success_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:GiveExpert"),
+        training_defaults={"data.episodes": 140},  # the paper's dataset size
         **_COMMON,
     )
 )

@@ -76,6 +76,11 @@ def robomimic_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
     return EpisodeOutcome(success=success, score=float(success))
 
 
+#: Diffusion Policy's low-dim robomimic runs execute 8 of 16 actions; robomimic's ph datasets hold
+#: 200 demonstrations per task.
+TRAINING_DEFAULTS = {"policy.n_action_steps": 8, "data.episodes": 200}
+
+
 def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
     return TaskSpec(
         env_id=task.env_id,
@@ -119,6 +124,7 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
             },
         ),
         plot=PlotSpec(),
+        training_defaults=TRAINING_DEFAULTS,
     )
 
 
