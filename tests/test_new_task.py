@@ -48,8 +48,9 @@ class PointMassEnv(gym.Env):
     )
     action_space = gym.spaces.Box(-MAX_STEP, MAX_STEP, (2,), np.float32)
 
-    def __init__(self, render_mode=None, render_size=32):
+    def __init__(self, render_mode=None, render_size=32, max_step=MAX_STEP):
         self.render_mode, self.render_size = render_mode, render_size
+        self.max_step = max_step  # m per control step (a slower variant for DemoSource.env_kwargs)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -58,7 +59,7 @@ class PointMassEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        step = np.clip(np.asarray(action, dtype=np.float64), -MAX_STEP, MAX_STEP)
+        step = np.clip(np.asarray(action, dtype=np.float64), -self.max_step, self.max_step)
         self._position = np.clip(self._position + step, 0.0, 1.0)
         info = self._info()
         reached = bool(info["distance"] < REACH_RADIUS)
@@ -165,6 +166,35 @@ def test_collect_train_evaluate_report(point_mass, tmp_path):
     assert all(r.steps <= point_mass.max_episode_steps for r in records)
     assert (out / "trajectories.png").stat().st_size > 0
     assert json.loads((out / "summary.json").read_text())[0]["episodes"] == 2
+
+
+def test_demonstrations_are_collected_in_the_env_of_the_demo_source(point_mass, tmp_path):
+    """``DemoSource.env_kwargs`` shape the collection env only; the collection's own win."""
+    import dataclasses
+
+    from kan_policy.envs.demo_collection import collect_demos
+
+    slow = dataclasses.replace(
+        point_mass,
+        env_id="KPTest/PointMassSlow-v0",
+        dataset_name="pointmass_slow",
+        demos=dataclasses.replace(point_mass.demos, env_kwargs={"max_step": MAX_STEP / 4}),
+    )
+    register_task(slow)
+    try:
+
+        def largest_move(**kwargs):
+            root = tmp_path / str(len(list(tmp_path.iterdir())))
+            path = collect_demos(slow.env_id, 2, root=root, workers=1, progress=False, **kwargs)
+            rows, _ = read_dataset(path)
+            moves = rows["next", "ee_position"] - rows["state"]  # state: position before the step
+            return moves.abs().max().item()
+
+        assert largest_move() == pytest.approx(MAX_STEP / 4)
+        assert largest_move(env_kwargs={"max_step": MAX_STEP}) == pytest.approx(MAX_STEP)
+        assert gym.make(slow.env_id).unwrapped.max_step == MAX_STEP  # the evaluation's env
+    finally:
+        unregister_task(slow.env_id)
 
 
 def test_a_dataset_of_another_task_is_refused(point_mass, tmp_path):
