@@ -55,6 +55,7 @@ def train_with_snapshots(variant: str, args: argparse.Namespace) -> Path:
             f"seed={args.seed}",
             f"threads={args.threads}",
             "eval.during_training_episodes=0",
+            *(["train.progress_bar=false"] if args.no_progress else []),
             *args.override,
         ],
     )
