@@ -6,25 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_recipes import _write_synthetic_pusht_dataset
+from test_recipes import TINY_RUN, _write_synthetic_pusht_dataset
 
 from kan_policy.agents.training.config_schema import EvalConfig
 
 SCRIPT = Path(__file__).resolve().parents[1] / "recipes" / "benchmarks" / "learning_curve.py"
-TINY = [
-    "model.preset=tiny",
-    "data.generate=false",
-    "policy.horizon=8",
-    "policy.n_action_steps=4",
-    "policy.num_inference_steps=2",
-    "train.steps=4",
-    "train.batch_size=8",
-    "train.checkpoint_interval=2",
-    "optim.warmup_steps=1",
-    "eval.episodes=2",
-    "eval.max_steps=12",
-    "eval.num_envs=2",
-]
 
 
 def test_curve_rows_per_snapshot_on_validation_seeds_and_a_rerun_trains_nothing(tmp_path):
@@ -36,7 +22,10 @@ def test_curve_rows_per_snapshot_on_validation_seeds_and_a_rerun_trains_nothing(
         str(SCRIPT),
         *("--variants", "dp_c", "--snapshots", "2", "--episodes", "2", "--num-envs", "2"),
         *("--threads", "1", "--no-progress", "--label", "tiny", "--out", str(out)),
-        *(f"--override={item}" for item in [f"data.root={data_root}", *TINY]),
+        *(
+            f"--override={item}"
+            for item in [f"data.root={data_root}", "data.generate=false", *TINY_RUN]
+        ),
     ]
     env = {**os.environ, "KAN_POLICY_COMPILE": "0"}
 

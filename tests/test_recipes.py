@@ -49,6 +49,24 @@ def _write_synthetic_pusht_dataset(root, n_episodes=3, length=40, seed=0, metada
     write_dataset(concat_episodes(episodes), metadata, Path(root) / dataset_name(ENV_ID))
 
 
+#: Hydra overrides of a recipe run that takes seconds (tiny model, 4 steps, 2 short episodes).
+TINY_RUN = (
+    "policy.horizon=8",
+    "policy.n_action_steps=4",
+    "policy.num_inference_steps=2",
+    "train.steps=4",
+    "train.batch_size=8",
+    "train.checkpoint_interval=2",
+    "train.progress_bar=false",
+    "optim.warmup_steps=1",
+    "eval.episodes=2",
+    "eval.num_envs=2",
+    "eval.max_steps=20",
+    "eval.during_training_episodes=0",
+    "model.preset=tiny",
+)
+
+
 def _recipe_command(variant, run_dir, data_root, *extra):
     return [
         sys.executable,
@@ -58,19 +76,7 @@ def _recipe_command(variant, run_dir, data_root, *extra):
         "data.generate=false",
         "threads=1",
         "processes=1",
-        "policy.horizon=8",
-        "policy.n_action_steps=4",
-        "policy.num_inference_steps=2",
-        "train.steps=4",
-        "train.batch_size=8",
-        "train.checkpoint_interval=2",
-        "train.progress_bar=false",
-        "optim.warmup_steps=1",
-        "eval.episodes=2",
-        "eval.num_envs=2",
-        "eval.max_steps=20",
-        "eval.during_training_episodes=0",
-        "model.preset=tiny",
+        *TINY_RUN,
         *extra,
     ]
 
