@@ -170,6 +170,9 @@ class OfflineConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
 
+_MISSING_KEY = object()
+
+
 def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
     """Apply the task's :attr:`TaskSpec.training_defaults` to ``cfg`` in place.
 
@@ -196,9 +199,6 @@ def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
             )
         if key not in given_keys and OmegaConf.select(cfg, key) == OmegaConf.select(schema, key):
             OmegaConf.update(cfg, key, value, merge=False)
-
-
-_MISSING_KEY = object()
 
 
 def task_demo_count(env_id: str) -> int:
@@ -305,19 +305,21 @@ def check_no_other_family_settings(cfg: Any, family: str) -> None:
     Raises:
         ValueError: Naming the settings, the variant and its family.
     """
-    given = []
-    sections = {"policy": PolicyConfig(), "bet": BETSection(), "ibc": IBCSection()}
-    for other, keys in FAMILY_POLICY_KEYS.items():
-        if other != family:
-            given += [
-                f"policy.{k}" for k in keys if cfg.policy[k] != getattr(sections["policy"], k)
-            ]
-    for other, section in FAMILY_SECTIONS.items():
-        if other != family:
-            defaults = sections[section]
-            given += [
-                f"{section}.{k}" for k, v in cfg[section].items() if v != getattr(defaults, k)
-            ]
+    schema = OmegaConf.structured(OfflineConfig)
+    given = [
+        f"policy.{k}"
+        for other, keys in FAMILY_POLICY_KEYS.items()
+        if other != family
+        for k in keys
+        if cfg.policy[k] != schema.policy[k]
+    ]
+    given += [
+        f"{section}.{k}"
+        for other, section in FAMILY_SECTIONS.items()
+        if other != family
+        for k, v in cfg[section].items()
+        if v != schema[section][k]
+    ]
     if given:
         raise ValueError(
             f"{', '.join(given)}: not used by model.name={cfg.model.name} ({family} policy); "
