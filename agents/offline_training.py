@@ -20,7 +20,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
-from torchrl.checkpoint import CheckpointRotation
+from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.record.loggers import Logger
 from torchrl.trainers import LRSchedulerHook, Trainer, TrainerHookBase
@@ -219,6 +219,19 @@ class ProgressLogHook(_StatelessHook):
         trainer.register_op("post_optim_complete_log", self)
 
 
+EVALUATION_HOOK_NAME = "evaluation"
+
+
+def checkpoint_has_training_clock(path: str | Path) -> bool:
+    """Whether a resume checkpoint holds :class:`EvaluationHook`'s training clock.
+
+    Every rank-0 checkpoint with snapshots has it; checkpoints written before the hook carried
+    the clock do not. TorchRL stores a trainer's registered modules as ``trainer_module.<name>``.
+    """
+    components = Checkpoint.manifest(path).get("components", {})
+    return f"trainer_module.{EVALUATION_HOOK_NAME}" in components
+
+
 class EvaluationHook(TrainerHookBase):
     """``post_steps``: every ``interval`` steps (and at the end) snapshot and evaluate the EMA.
 
@@ -303,7 +316,7 @@ class EvaluationHook(TrainerHookBase):
         self.train_seconds = float(state_dict["train_seconds"])
 
     @override
-    def register(self, trainer: Trainer, name: str = "evaluation") -> None:
+    def register(self, trainer: Trainer, name: str = EVALUATION_HOOK_NAME) -> None:
         trainer.register_op("setup", self.start_clock)
         trainer.register_op("post_steps", self)
         trainer.register_module(name, self)

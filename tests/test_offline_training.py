@@ -1,7 +1,9 @@
 """The offline Trainer and its hooks on tiny synthetic demonstrations (every variant)."""
 
+import json
 import math
 import os
+import shutil
 import signal
 
 import pytest
@@ -183,6 +185,21 @@ def test_snapshots_hold_the_training_clock_without_evaluations_across_a_resume(
         return load_policy_snapshot(path)[1]["info"]["train_seconds"]
 
     assert [train_seconds(step) for step in (2, 4, 6)] == [2.0, 4.0, 6.0]
+
+
+def test_resume_checkpoints_are_recognised_as_holding_the_training_clock(tmp_path):
+    # The resume path of offline_run loads strictly only checkpoints that hold the clock;
+    # a checkpoint of a run with snapshots must hold it, and one written without it must not.
+    run = make_tiny_run("dp_c", ROWS, steps=2, run_dir=tmp_path / "run", checkpoint_interval=1)
+    run.trainer.train()
+    path = resolve_checkpoint_path(tmp_path / "run" / "checkpoints")
+    assert offline_training.checkpoint_has_training_clock(path)
+    old = tmp_path / "old"
+    shutil.copytree(path, old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    del manifest["components"][f"trainer_module.{offline_training.EVALUATION_HOOK_NAME}"]
+    (old / "manifest.json").write_text(json.dumps(manifest))
+    assert not offline_training.checkpoint_has_training_clock(old)
 
 
 def test_logger_receives_loss_and_throughput(tmp_path):

@@ -22,6 +22,7 @@ from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.evaluation.records import save_records_csv, save_records_json
 from kan_policy.agents.evaluation.rollout import EpisodeLabels, evaluate_policy
 from kan_policy.agents.evaluation.summary_table import format_results_table
+from kan_policy.agents.offline_training import checkpoint_has_training_clock
 from kan_policy.agents.training.assembly import (
     assemble_offline_training,
     loss_stream_seed,
@@ -116,8 +117,7 @@ def run(cfg: DictConfig) -> dict | None:
     )
     trainer, ema = run.trainer, run.ema
     if resume_from is not None:
-        components = Checkpoint.manifest(resume_from).get("components", {})
-        if is_main and "evaluation" not in components:
+        if is_main and not checkpoint_has_training_clock(resume_from):
             # Written before snapshots carried a training clock: restore what it holds (missing
             # components only warn, for such old checkpoints alone); the clock starts at 0.
             print(f"{resume_from} has no training clock: train_seconds counts from now")
