@@ -1,9 +1,10 @@
-"""The ``kan-policy`` command: collect demonstrations, train, evaluate and compare.
+"""The ``kan-policy`` command: collect and export demonstrations, train, evaluate and compare.
 
 Installed as a console script with the package, so it works from any directory without the
 repository's ``recipes/`` folder (which holds thin scripts over the same functions)::
 
     kan-policy collect --env KP/PushT-v0 --episodes 200 --seed 0 --workers 2
+    kan-policy export --env KP/Can-v0 --out can_ph.hdf5          # robomimic HDF5
     kan-policy train kp_c env=KP/PushT-v0 train.steps=2000      # Hydra overrides, validated
     kan-policy evaluate outputs/kp_c/KP_PushT-v0/seed0 --episodes 50
     kan-policy compare --seeds 0 1 2 --preset cpu
@@ -22,7 +23,8 @@ from omegaconf.errors import OmegaConfBaseException
 
 from kan_policy.agents.variants import VARIANTS
 from kan_policy.envs import default_task_id, registered_tasks
-from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_name, default_dataset_root
+from kan_policy.envs.dataset_export import export_dataset
 from kan_policy.envs.demo_collection import STAGING_SUFFIX, collect_demos
 
 
@@ -81,6 +83,33 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_export_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``kan-policy export``."""
+    parser.add_argument("--env", required=True, choices=registered_tasks(), help="registered task")
+    parser.add_argument("--out", required=True, type=Path, help="file to write")
+    parser.add_argument(
+        "--format", default=None, help="public format (default: the task's only exporter)"
+    )
+    parser.add_argument("--source", default=EXPERT_SOURCE, help="dataset source (default: expert)")
+    parser.add_argument("--root", default=None, help="dataset root (default: project data root)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """Write a collected or imported dataset in a public format (e.g. robomimic HDF5)."""
+    start = time.perf_counter()
+    path = export_dataset(
+        args.env,
+        args.out,
+        file_format=args.format,
+        source=args.source,
+        root=args.root,
+        overwrite=args.overwrite,
+    )
+    print(f"wrote {path} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``kan-policy train``."""
     parser.add_argument("variant", choices=list(VARIANTS), help="the variant to train")
@@ -122,6 +151,11 @@ _SUBCOMMANDS: dict[str, tuple[str, Callable, Callable]] = {
         "collect scripted-expert demonstrations into a kp: dataset",
         add_collect_arguments,
         run_collect,
+    ),
+    "export": (
+        "write a dataset in a public format (robomimic HDF5)",
+        add_export_arguments,
+        run_export,
     ),
     "train": ("train one variant offline and test it", add_train_arguments, run_train),
     "evaluate": (

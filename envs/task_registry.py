@@ -104,15 +104,20 @@ class DemoSource:
         env_kwargs: ``gym.make`` keyword arguments of the env the expert's demonstrations are
             collected in (e.g. an episode that ends after fewer subtasks than an evaluation's);
             arguments passed to the collection override them.
+        exporters: Public file format name (e.g. ``"robomimic-hdf5"``) -> ``"module:function"``
+            or the callable ``export(dataset_dir, out, *, overwrite) -> Path`` writing one of
+            the task's ``kp:`` datasets in that format (``kan-policy export``).
     """
 
     expert: str | Callable[..., Any] | None = None
     importers: Mapping[str, str] = field(default_factory=dict)
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    exporters: Mapping[str, str | Callable[..., Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "importers", dict(self.importers))
         object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
+        object.__setattr__(self, "exporters", dict(self.exporters))
         if "expert" in self.importers:
             raise ValueError("DemoSource.importers: 'expert' is the scripted expert's source name")
 

@@ -155,6 +155,27 @@ def test_export_writes_the_schema_and_imports_back(lift_demos, tmp_path):
         export_robomimic_hdf5(lift_demos, out)
 
 
+def test_export_command_writes_the_file_and_refuses_bad_requests(lift_demos, tmp_path, capsys):
+    out = tmp_path / "lift.hdf5"
+    argv = ["export", "--env", "KP/Lift-v0", "--out", str(out), "--root", str(lift_demos.parent)]
+    assert cli.main(argv) == 0
+    with h5py.File(out) as file:
+        assert file["data/demo_0/actions"].shape[-1] == 7
+    written = out.stat().st_mtime_ns
+    bad = {
+        "exists": argv,  # no --overwrite
+        "has no exporters": ["export", "--env", "KP/PushT-v0", "--out", str(tmp_path / "x")],
+        "collect it first": [*argv[:4], str(tmp_path / "y.hdf5"), "--root", str(tmp_path)],
+        "not 'zarr'": [*argv, "--format", "zarr", "--overwrite"],
+    }
+    for message, bad_argv in bad.items():
+        with pytest.raises(SystemExit):
+            cli.main(bad_argv)
+        assert message in capsys.readouterr().err
+    assert out.stat().st_mtime_ns == written and not (tmp_path / "y.hdf5").exists()
+    assert cli.main([*argv, "--overwrite"]) == 0
+
+
 @pytest.mark.slow  # the Push-T expert: ~10 s
 def test_exporting_another_tasks_dataset_is_refused(tmp_path):
     cli.main(["collect", "--env", "KP/PushT-v0", "--episodes", "1", "--workers", "1",

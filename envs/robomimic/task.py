@@ -122,6 +122,7 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
                 "robomimic": "Import a robomimic HDF5 file (low-dim obs) with kan_policy.envs."
                 "robomimic.hdf5_io.import_robomimic_hdf5(path, root=...)."
             },
+            exporters={"robomimic-hdf5": "kan_policy.envs.robomimic.hdf5_io:export_robomimic_hdf5"},
         ),
         plot=PlotSpec(),
         training_defaults=TRAINING_DEFAULTS,
