@@ -233,7 +233,11 @@ def test_rgb_array_render_shows_the_scene():
 # --- the scripted experts -------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "env_id",
-    ["KP/Lift-v0", pytest.param("KP/Can-v0", marks=pytest.mark.slow)],  # Can: ~15 s
+    [
+        "KP/Lift-v0",
+        pytest.param("KP/Can-v0", marks=pytest.mark.slow),  # Can: ~15 s
+        pytest.param("KP/Square-v0", marks=pytest.mark.slow),  # Square: ~5 s
+    ],
 )
 def test_expert_solves_one_episode_and_is_deterministic(env_id):
     env = gym.make(env_id)
@@ -252,5 +256,40 @@ def test_expert_solves_one_episode_and_is_deterministic(env_id):
         assert terminated and info["is_success"]
         np.testing.assert_array_equal(runs[0], runs[1])
         assert np.abs(runs[0]).max() <= 1.0
+    finally:
+        env.close()
+
+
+def test_square_expert_grasps_the_handle_and_puts_the_nut_on_the_peg():
+    from kan_policy.envs.robomimic.expert import SquareExpert, _handle_grasp_point
+
+    assert get_task("KP/Square-v0").demos.expert.endswith(":SquareExpert")
+    env = gym.make("KP/Square-v0")
+    try:
+        obs, _ = env.reset(seed=3)
+        rs = env.unwrapped.robosuite_env
+        nut, data = rs.nuts[rs.nut_id], rs.sim.data
+        # the grasp lies on the handle's axis, beyond its centre (clear of the ring)
+        grasp = _handle_grasp_point(rs, nut)
+        handle = data.site_xpos[rs.sim.model.site_name2id(nut.important_sites["handle"])]
+        handle_distance = np.linalg.norm(handle - data.body_xpos[rs.obj_body_id[nut.name]])
+        assert handle_distance < np.linalg.norm(grasp) < handle_distance + 0.02
+        assert abs(grasp[1]) < 1e-9 and abs(grasp[2]) < 1e-9
+        policy = SquareExpert(3)
+        policy.reset(env)
+        phases, terminated, truncated, peak = [], False, False, 0.0
+        while not (terminated or truncated):
+            action = policy.act(obs, env)
+            assert np.abs(action).max() <= 1.0
+            if not phases or phases[-1] != policy._tracker.phase.name:
+                phases.append(policy._tracker.phase.name)
+            obs, _, terminated, truncated, info = env.step(action)
+            peak = max(peak, data.body_xpos[rs.obj_body_id[nut.name]][2])
+        assert terminated and info["is_success"]
+        assert phases[:6] == ["approach", "descend", "grasp", "lift", "carry", "enter"]
+        # carried above the peg's top (a fact the sim gives: body centre + box half-height)
+        peg = rs.peg1_body_id
+        peg_geom = np.flatnonzero(rs.sim.model.geom_bodyid == peg)[0]
+        assert peak > data.body_xpos[peg][2] + rs.sim.model.geom_size[peg_geom][2]
     finally:
         env.close()

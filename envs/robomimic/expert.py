@@ -1,4 +1,4 @@
-"""Scripted ``ph`` experts for robomimic's Lift and Can on privileged simulator state.
+"""Scripted ``ph`` experts for robomimic's Lift, Can and Square on privileged simulator state.
 
 One proficient, consistent "operator" (robomimic's *ph*, proficient-human, data): minimum-jerk
 waypoints computed from the object's true pose (`kan_policy.envs.robomimic.waypoints`), a wait
@@ -14,6 +14,7 @@ Use: ``expert = CanExpert(seed); expert.reset(env); action = expert.act(obs, env
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -167,4 +168,183 @@ class CanExpert(_ScriptedExpert):
             Phase("lower", in_bin, self._duration(0.7), CLOSE),
             Phase("release", in_bin, self._duration(0.3), OPEN),
             Phase("withdraw", withdrawn, self._duration(0.8), OPEN),
+        ]
+
+
+#: The square nut's hole and the peg are both squares: the nut fits the peg at any yaw mod π/2
+#: (its handle sits outside the ring and breaks the symmetry only for the grasp).
+SQUARE_PERIOD = np.pi / 2
+NUT_ALIGN_TOLERANCE = 0.004  # m: wait above the peg (the hole clears the peg by ~7 mm a side)
+
+
+def _site_pos(robosuite_env: Any, name: str) -> np.ndarray:
+    sim = robosuite_env.sim
+    return np.array(sim.data.site_xpos[sim.model.site_name2id(name)])
+
+
+def _in_frame(pose: tuple[np.ndarray, Rotation], point: np.ndarray) -> np.ndarray:
+    """``point`` (3,) world -> the frame ``pose`` (position, orientation)."""
+    return pose[1].inv().apply(point - pose[0])
+
+
+def _handle_grasp_point(robosuite_env: Any, nut: Any) -> np.ndarray:
+    """The nut-frame point (3,) m where the fingers close on the nut's handle.
+
+    From the nut's collision boxes: midway along the handle's axis between the outer edge of the
+    ring and the handle's end, so that the fingers (2.7 cm wide) touch only the handle.
+    """
+    sim = robosuite_env.sim
+    body = robosuite_env.obj_body_id[nut.name]
+    pose = _body_pose(robosuite_env, body)
+    handle = _in_frame(pose, _site_pos(robosuite_env, nut.important_sites["handle"]))
+    axis = handle / np.linalg.norm(handle)
+    handle_end, ring_edge, nearest = 0.0, 0.0, np.inf
+    for geom in np.flatnonzero(sim.model.geom_bodyid == body):
+        centre = _in_frame(pose, sim.data.geom_xpos[geom])
+        geom_axes = pose[1].inv().as_matrix() @ sim.data.geom_xmat[geom].reshape(3, 3)
+        extent = float(centre @ axis + np.abs(axis @ geom_axes) @ sim.model.geom_size[geom])
+        distance = float(np.linalg.norm(centre - handle))
+        if distance < 1e-6:  # the handle's box (its site sits at the box centre)
+            handle_end = max(handle_end, extent)
+        else:
+            ring_edge = max(ring_edge, extent)
+        nearest = min(nearest, distance)
+    if nearest > 1e-6 or not 0.0 < ring_edge < handle_end:
+        raise RuntimeError("unexpected square-nut geometry: no handle box outside the ring")
+    return axis * (ring_edge + handle_end) / 2.0 + handle - axis * (handle @ axis)
+
+
+def _pointing_down(rotation: Rotation) -> Rotation:
+    """``rotation`` turned the least that points its z axis (the gripper's) straight down."""
+    z_axis = rotation.as_matrix()[:, 2]
+    axis = np.cross(z_axis, [0.0, 0.0, -1.0])
+    angle = float(np.arctan2(np.linalg.norm(axis), -z_axis[2]))
+    if angle < 1e-9:
+        return rotation
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle) * rotation
+
+
+def _closing_heading(robosuite_env: Any) -> float:
+    """Yaw (rad) of the line between the two finger pads (the fingers close along it)."""
+    gripper = robosuite_env.robots[0].gripper["right"]
+    sim = robosuite_env.sim
+    pads = [
+        sim.data.geom_xpos[sim.model.geom_name2id(gripper.important_geoms[name][0])]
+        for name in ("left_fingerpad", "right_fingerpad")
+    ]
+    line = pads[0] - pads[1]
+    return float(np.arctan2(line[1], line[0]))
+
+
+class SquareExpert(_ScriptedExpert):
+    """Square: grasp the nut's handle, lift, carry it over the peg turned square to it, lower.
+
+    The nut's goal yaw is the nearest (to its yaw at reset) of the 3 yaws, mod π/2, in which its
+    square hole fits the square peg and its handle does not point away from the robot (there the
+    stretched arm drifts ~1 cm while it lowers); the nut turns by at most π/2. The gripper points
+    straight down, turned so that the fingers close across the handle (of the two such grasps, π
+    apart, the one that turns the wrist least over grasp and carry together). It hovers above the
+    handle's free part (midway between the ring and the handle's end), waits, descends, waits,
+    closes and lifts the nut vertically until its bottom clears the peg's top by a randomised
+    margin. It carries the nut over the peg while turning it to the goal yaw, waits until the
+    nut's centre is within 4 mm of the peg's axis, lowers it to 5 mm above the peg's top, waits
+    again, lowers it round the peg to 1 cm above the table, opens and withdraws upwards (with
+    ``terminate_on_success`` the episode ends while it lowers: the nut is round the peg and the
+    grasp lies 6 cm from the nut's centre). The carry and lowering targets follow the nut's
+    measured pose in the gripper every step, so a nut that turns or slips in the grasp is still
+    centred on the peg. Geometry (handle, ring, peg top, table height) is read from the sim.
+    """
+
+    def plan(self, robosuite_env: Any, start: Rotation) -> list[Phase]:
+        """See the class docstring."""
+        nut = robosuite_env.nuts[robosuite_env.nut_id]
+        body = robosuite_env.obj_body_id[nut.name]
+        peg_body = (robosuite_env.peg1_body_id, robosuite_env.peg2_body_id)[robosuite_env.nut_id]
+        peg_pos, peg_rot = _body_pose(robosuite_env, peg_body)
+        sim = robosuite_env.sim
+        peg_geom = np.flatnonzero(sim.model.geom_bodyid == peg_body)[0]
+        peg_top = peg_pos[2] + sim.model.geom_size[peg_geom][2]
+        nut_geoms = np.flatnonzero(sim.model.geom_bodyid == body)
+        nut_half_height = float(sim.model.geom_size[nut_geoms, 2].max())
+        table_z = float(robosuite_env.table_offset[2])
+        grasp_local = _handle_grasp_point(robosuite_env, nut)
+
+        nut_rot = _body_pose(robosuite_env, body)[1]
+        handle_axis = nut_rot.apply(grasp_local)
+        handle_heading = float(np.arctan2(handle_axis[1], handle_axis[0]))
+        # The nut's goal yaw (mod π/2 it fits the peg): the nearest of the 3 whose handle does not
+        # point away from the robot (there the stretched arm drifts by ~1 cm while it lowers).
+        base = np.array(robosuite_env.robots[0].base_pos)
+        nut_yaw = _heading(nut_rot)
+        goals = [_heading(peg_rot) + k * SQUARE_PERIOD for k in range(4)]
+        reach = [
+            np.linalg.norm((peg_pos + yaw_rotation(g - nut_yaw).apply(handle_axis) - base)[:2])
+            for g in goals
+        ]
+        goals.pop(int(np.argmax(reach)))
+        goal_yaw = min(
+            (nearest_symmetric_yaw(g, nut_yaw, 2 * np.pi) for g in goals),
+            key=lambda g: abs(g - nut_yaw),
+        )
+        nut_turn = goal_yaw - nut_yaw
+        # Fingers close across the handle (the closing line perpendicular to its axis); of the
+        # two such grasps, the one that turns the wrist least over grasp and carry together.
+        turn = nearest_symmetric_yaw(
+            handle_heading + np.pi / 2 - _closing_heading(robosuite_env), 0.0, np.pi
+        )
+        turn = min(
+            (turn, turn - np.copysign(np.pi, turn)),
+            key=lambda t: max(abs(t), abs(t + nut_turn)),
+        )
+        # Straight down: the reset's tilt (~8 deg) carried to the nut's side of the table drives
+        # the wrist against joint 7's limit.
+        grasp_rot = yaw_rotation(turn) * _pointing_down(start)
+        hover = self.rng.uniform(0.06, 0.10)
+        clearance = self.rng.uniform(0.03, 0.05)  # nut bottom above the peg's top while carried
+        carry_dz = peg_top + clearance + nut_half_height  # nut centre height while carried
+        entry_dz = peg_top + nut_half_height + 0.005  # nut bottom 5 mm above the peg's top
+        placed_dz = table_z + nut_half_height + 0.01  # nut centre height at the release
+
+        def grasp_point(env: Any) -> np.ndarray:
+            position, rotation = _body_pose(env, body)
+            return position + rotation.apply(grasp_local)
+
+        def above(env: Any) -> tuple[np.ndarray, Rotation]:
+            return grasp_point(env) + _up(hover), grasp_rot
+
+        def at_handle(env: Any) -> tuple[np.ndarray, Rotation]:
+            return grasp_point(env) + _up(0.002), grasp_rot
+
+        def lifted(env: Any) -> tuple[np.ndarray, Rotation]:
+            eef_pos, eef_rot = _eef_pose(env)
+            nut_z = _body_pose(env, body)[0][2]
+            return eef_pos + _up(carry_dz - nut_z), eef_rot
+
+        def over_peg(nut_z: float) -> Callable[[Any], tuple[np.ndarray, Rotation]]:
+            def target(env: Any) -> tuple[np.ndarray, Rotation]:
+                # the gripper pose that puts the nut's centre at (peg x, peg y, nut_z), square
+                eef_pos, eef_rot = _eef_pose(env)
+                nut_pos, rot = _body_pose(env, body)
+                yaw = nearest_symmetric_yaw(_heading(rot), goal_yaw, 2 * np.pi)
+                turn_nut = yaw_rotation(goal_yaw - yaw)
+                offset = turn_nut.apply(eef_pos - nut_pos)
+                goal = np.array([peg_pos[0], peg_pos[1], nut_z])
+                return goal + offset, turn_nut * eef_rot
+
+            return target
+
+        def withdrawn(env: Any) -> tuple[np.ndarray, Rotation]:
+            eef_pos, eef_rot = _eef_pose(env)
+            return np.array([eef_pos[0], eef_pos[1], peg_top + 0.1]), eef_rot
+
+        return [
+            Phase("approach", above, self._duration(1.4), OPEN, APPROACH_TOLERANCE),
+            Phase("descend", at_handle, self._duration(0.8), OPEN, GRASP_TOLERANCE),
+            Phase("grasp", at_handle, self._duration(0.5), CLOSE, freeze=True),
+            Phase("lift", lifted, self._duration(0.8), CLOSE, freeze=True),
+            Phase("carry", over_peg(carry_dz), self._duration(1.4), CLOSE, NUT_ALIGN_TOLERANCE),
+            Phase("enter", over_peg(entry_dz), self._duration(0.6), CLOSE, NUT_ALIGN_TOLERANCE),
+            Phase("lower", over_peg(placed_dz), self._duration(1.2), CLOSE, GRASP_TOLERANCE),
+            Phase("release", over_peg(placed_dz), self._duration(0.3), OPEN, freeze=True),
+            Phase("withdraw", withdrawn, self._duration(0.8), OPEN, freeze=True),
         ]

@@ -131,4 +131,4 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
 
 LIFT_TASK = register_task(_spec(LIFT, "kan_policy.envs.robomimic.expert:LiftExpert"))
 CAN_TASK = register_task(_spec(CAN, "kan_policy.envs.robomimic.expert:CanExpert"))
-SQUARE_TASK = register_task(_spec(SQUARE, None))
+SQUARE_TASK = register_task(_spec(SQUARE, "kan_policy.envs.robomimic.expert:SquareExpert"))

@@ -1,14 +1,15 @@
 """robomimic env speed and scripted-expert success, on one CPU core.
 
-``python recipes/benchmarks/robomimic_env.py [--envs KP/Lift-v0 KP/Can-v0] [--steps 300]
-[--episodes 50] [--start-seed 100000]`` prints, per task:
+``python recipes/benchmarks/robomimic_env.py [--envs KP/Lift-v0 ...] [--steps 300]
+[--episodes 50] [--start-seed S]`` prints, per task (default: every robomimic task with a
+scripted expert):
 
 * step rate of raw robosuite (``robosuite.make`` with the env's own kwargs) and of
   ``gym.make(env_id)`` (the wrapper plus Gymnasium's default wrappers) under the same uniform
   random actions, measured in alternating rounds in one process (so machine load hits both
   alike), and the wrapper's overhead per step;
-* the task's scripted expert on ``--episodes`` reset seeds from ``--start-seed`` (the test
-  seeds by default; the experts were tuned on other seeds): success rate, mean episode length
+* the task's scripted expert on ``--episodes`` reset seeds from ``--start-seed`` (the task's
+  test seeds by default; the experts were tuned on other seeds): success rate, mean episode length
   in steps and wall time per episode.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 import kan_policy.envs  # noqa: F401  (registers KP/*)
 from kan_policy.envs import get_task
 from kan_policy.envs.robomimic.env import make_robosuite_env, robosuite_kwargs
+from kan_policy.envs.robomimic.task import TASKS
 from kan_policy.envs.task_registry import resolve
 
 ROUNDS = 5
@@ -33,7 +35,8 @@ def step_rates(env_id: str, n_steps: int, seed: int = 0) -> dict[str, float]:
     """Steps per second of raw robosuite and of the Gymnasium env (medians of the rounds)."""
     env = gym.make(env_id, max_episode_steps=None, disable_env_checker=True)
     raw = make_robosuite_env(**robosuite_kwargs(env.unwrapped.task.env_name))
-    actions = np.random.default_rng(seed).uniform(-1, 1, size=(n_steps, 7)).astype(np.float32)
+    shape = (n_steps, *env.action_space.shape)
+    actions = np.random.default_rng(seed).uniform(-1, 1, size=shape).astype(np.float32)
     rates: dict[str, list[float]] = {"raw": [], "wrapped": []}
     for round_index in range(ROUNDS):
         order = ("raw", "wrapped") if round_index % 2 == 0 else ("wrapped", "raw")
@@ -85,10 +88,13 @@ def expert_success(env_id: str, episodes: int, start_seed: int) -> dict[str, flo
 def main() -> None:
     """Runs the measurements and prints one line per task and measurement."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--envs", nargs="+", default=["KP/Lift-v0", "KP/Can-v0"])
+    with_expert = [t.env_id for t in TASKS.values() if get_task(t.env_id).demos.expert is not None]
+    parser.add_argument("--envs", nargs="+", default=with_expert)
     parser.add_argument("--steps", type=int, default=300, help="steps per step-rate round")
     parser.add_argument("--episodes", type=int, default=50, help="expert episodes (0: skip)")
-    parser.add_argument("--start-seed", type=int, default=100000)
+    parser.add_argument(
+        "--start-seed", type=int, default=None, help="first reset seed (default: the test seeds)"
+    )
     args = parser.parse_args()
     print(f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, load {os.getloadavg()}")
     for env_id in args.envs:
@@ -98,10 +104,13 @@ def main() -> None:
             f"steps/s, wrapper overhead {rates['overhead_percent']:+.1f} %"
         )
         if args.episodes:
-            result = expert_success(env_id, args.episodes, args.start_seed)
+            start_seed = args.start_seed
+            if start_seed is None:
+                start_seed = get_task(env_id).test_start_seed
+            result = expert_success(env_id, args.episodes, start_seed)
             print(
                 f"{env_id}: expert {result['success_percent']:.0f} % of {args.episodes} "
-                f"(seeds {args.start_seed}+), mean length {result['mean_length']:.1f} steps, "
+                f"(seeds {start_seed}+), mean length {result['mean_length']:.1f} steps, "
                 f"{result['s_per_episode']:.2f} s/episode"
             )
 
