@@ -3,8 +3,8 @@
 Everything outside a task's own sub-package (``envs/<family>/``) learns about the task here:
 its Gymnasium id and constructor, control period and episode cap, test seeds, observation and
 action layout, which per-step ``info`` entries are recorded and how an episode's outcome is read
-from them, which entry holds the end-effector position for the trajectory metrics (and in which
-unit), where demonstrations come from and what a trajectory plot draws.
+from them, which entry holds the end-effector position(s) for the trajectory metrics (and in
+which unit), where demonstrations come from and what a trajectory plot draws.
 
 A family registers its tasks when its package is imported (``kan_policy.envs`` imports the
 built-in ones); a user registers their own with :func:`register_task`. This module is light
@@ -161,8 +161,10 @@ class TaskSpec:
         demo_info_keys: ``info`` keys recorded after each step as dataset columns
             ``next.<key>``; None: all ``info_fields``.
         outcome: ``"module:function"`` or an :data:`OutcomeRule` reading ``info_fields``.
-        end_effector_key: The ``info`` key whose values are the end-effector positions
-            ``(2|3,)`` of the trajectory metrics.
+        end_effector_key: The ``info`` key whose values are the end-effector positions of the
+            trajectory metrics: ``(2|3,)`` for one end effector, or ``(E, 2|3)`` for ``E`` of
+            them (e.g. a two-arm task's ``(2, 3)``, arm 0 first), whose paths the metrics
+            measure one by one and average (see ``end_effector_count``).
         length_unit: Unit of those positions (``"px"``, ``"m"``).
         speed_epsilon: ``v_ε`` of the curvature metric, ``length_unit``/s.
         min_speed: Speed gate of the gated curvature, ``length_unit``/s.
@@ -242,11 +244,17 @@ class TaskSpec:
             if unknown:
                 raise ValueError(f"{where}: {name} {unknown} must be among info_fields {keys}")
         ee_shape = self.info_field(self.end_effector_key).shape
-        if ee_shape not in ((2,), (3,)):
+        if not (ee_shape[-1:] in ((2,), (3,)) and len(ee_shape) in (1, 2) and min(ee_shape) >= 1):
             raise ValueError(
-                f"{where}: end effector {self.end_effector_key!r} must have shape (2,) or (3,), "
-                f"got {ee_shape}"
+                f"{where}: end effector {self.end_effector_key!r} must have shape (2,) or (3,) "
+                f"(one end effector) or (E, 2|3) (E of them), got {ee_shape}"
             )
+
+    @property
+    def end_effector_count(self) -> int:
+        """Number of end-effector paths the trajectory metrics measure (1, or ``E``)."""
+        shape = self.info_field(self.end_effector_key).shape
+        return shape[0] if len(shape) == 2 else 1
 
     @property
     def obs_dim(self) -> int:

@@ -180,3 +180,109 @@ def test_records_written_before_the_rename_load_their_coverage_as_progress(tmp_p
     path.write_text(json.dumps(payload))
     (loaded,) = load_records_json(path)
     assert loaded.progress_max == pytest.approx(pusht_record().progress_max)
+
+
+# --- several end effectors (two arms) -------------------------------------------------------------
+TRANSPORT = get_task("KP/Transport-v0")
+
+
+def two_arm_record(still_arm: int | None = None, **overrides) -> EpisodeRecord:
+    t = np.linspace(0.0, 2.0, 41)[:, None]
+    arm0 = np.hstack([0.1 * np.cos(t), 0.1 * np.sin(t), 1.0 + 0.01 * t])
+    arm1 = np.hstack([0.2 * t, 0.05 * t**2, np.ones_like(t)])
+    if still_arm is not None:
+        (arm0, arm1)[still_arm][:] = 0.5
+    fields = dict(
+        positions=np.stack([arm0, arm1], axis=1),
+        steps=40,
+        info={"is_success": np.eye(40, dtype=bool)[-1]},
+        seed=100000,
+        inference_latency_ms=3.0,
+        checkpoint_id="last",
+        checkpoint_step=1,
+        training_seed=0,
+        variant="KP-C",
+        task=TRANSPORT.env_id,
+    )
+    fields.update(overrides)
+    return build_task_episode_record(TRANSPORT, **fields)
+
+
+def test_two_arm_metrics_are_the_mean_over_the_arms_and_kept_per_arm():
+    record = two_arm_record()
+    settings = m.task_metric_settings(TRANSPORT)
+    per_arm = [m.trajectory_metrics(record.positions[:, a], 0.05, settings) for a in (0, 1)]
+    assert record.success and TRANSPORT.end_effector_count == 2
+    for name in ("curvature", "curvature_gated", "curvature_arc_weighted", "dsj"):
+        values = tuple(p[name].value for p in per_arm)
+        assert record.path_metrics[name] == values
+        assert getattr(record, name) == pytest.approx(np.mean(values))
+    assert record.curvature != pytest.approx(per_arm[0]["curvature"].value)
+    combined = m.trajectory_metrics(record.positions, 0.05, settings)["dsj"]
+    assert combined.settings["paths"] == 2 and combined.n_samples == 2 * per_arm[0]["dsj"].n_samples
+
+
+def test_an_arm_without_a_defined_value_leaves_the_other_arms():
+    record = two_arm_record(still_arm=1)
+    assert math.isnan(record.path_metrics["curvature"][1])
+    assert record.curvature == record.path_metrics["curvature"][0]
+    both_still = two_arm_record(positions=np.full((41, 2, 3), 0.5))
+    assert math.isnan(both_still.curvature) and math.isnan(both_still.dsj)
+
+
+def test_one_arm_records_have_no_path_metrics_and_unchanged_files(tmp_path):
+    record = pusht_record()
+    assert record.path_metrics is None
+    saved = json.loads(save_records_json([record], tmp_path / "r.json").read_text())
+    assert "path_metrics" not in saved["records"][0]
+
+
+def test_two_arm_records_round_trip_and_recompute(tmp_path):
+    records = [two_arm_record(), two_arm_record(still_arm=0, seed=100001)]
+    loaded = load_records_json(save_records_json(records, tmp_path / "r.json"))
+    assert loaded == records and loaded[0].positions.shape == (41, 2, 3)
+    assert math.isnan(loaded[1].path_metrics["dsj"][0])
+    from_csv = load_records_csv(save_records_csv(records, tmp_path / "r.csv"))
+    assert from_csv[0].path_metrics is None and from_csv[0].curvature == records[0].curvature
+    assert recompute_metrics(loaded[0]) == records[0]
+    looser = m.TrajectoryMetricSettings("m", speed_epsilon=0.05, min_speed=0.01)
+    changed = recompute_metrics(loaded[0], looser)
+    assert changed.path_metrics["curvature"] != records[0].path_metrics["curvature"]
+    assert changed.curvature == pytest.approx(np.mean(changed.path_metrics["curvature"]))
+
+
+def test_path_metrics_must_match_the_paths():
+    with pytest.raises(ValueError, match="once per end-effector path"):
+        dataclasses.replace(two_arm_record(), path_metrics={"curvature": (1.0, 2.0, 3.0)})
+    with pytest.raises(ValueError, match=r"\(N, E, 2\|3\)"):
+        dataclasses.replace(two_arm_record(), positions=np.zeros((5, 2, 4)))
+
+
+def test_rollout_records_of_a_two_arm_task_keep_both_paths():
+    # The rollout's (env, time, arm, xyz) end-effector entries become one record per env.
+    import torch
+    from tensordict import TensorDict
+
+    from kan_policy.agents.evaluation.rollout import EpisodeLabels, _round_records
+
+    class _Timer:
+        def median_ms(self):
+            return 1.0
+
+    n, steps = 2, 6
+    eef = torch.tensor(two_arm_record().positions[: steps + 1]).expand(n, -1, -1, -1)
+    done = torch.zeros(n, steps, 1, dtype=torch.bool)
+    done[0, 3] = True  # env 0 ends after 4 steps, env 1 runs to the cap
+    info = {f.key: torch.zeros(n, steps, *f.shape) for f in TRANSPORT.info_fields}
+    info["eef_pos"] = eef[:, 1:].clone()
+    info["is_success"] = done[..., 0].clone()
+    rollout = TensorDict(
+        {"eef_pos": eef[:, :-1].clone(), "next": {"done": done, **info}}, batch_size=[n, steps]
+    )
+    records = _round_records(
+        rollout, [7, 8], task=TRANSPORT, labels=EpisodeLabels(), timer=_Timer()
+    )
+    assert [r.steps for r in records] == [4, 6] and [r.success for r in records] == [True, False]
+    assert records[0].positions.shape == (5, 2, 3) and records[1].positions.shape == (7, 2, 3)
+    expected = two_arm_record(positions=records[1].positions, steps=6, seed=8)
+    assert records[1].path_metrics == expected.path_metrics

@@ -14,13 +14,25 @@ from gymnasium.utils.env_checker import check_env
 from torchrl.envs.utils import check_env_specs
 
 from kan_policy.envs import get_task, make_env
-from kan_policy.envs.robomimic.env import RobomimicEnv
+from kan_policy.envs.robomimic.env import ROBOSUITE_OBJECT_KEY, RobomimicEnv
 from kan_policy.envs.robomimic.task import TASKS
 from kan_policy.envs.task_registry import flatten_observation, resolve
 
 ENV_IDS = [t.env_id for t in TASKS.values()]
-#: Diffusion Policy's low-dim obs_dim per task.
-DP_OBS_DIMS = {"KP/Lift-v0": 19, "KP/Can-v0": 23, "KP/Square-v0": 23}
+#: Diffusion Policy's low-dim obs_dim, action_dim and max_steps per task.
+DP_OBS_DIMS = {
+    "KP/Lift-v0": 19,
+    "KP/Can-v0": 23,
+    "KP/Square-v0": 23,
+    "KP/Transport-v0": 59,
+    "KP/ToolHang-v0": 53,
+}
+DP_ACTION_DIMS = {"KP/Transport-v0": 14}  # else 7
+DP_MAX_STEPS = {"KP/Transport-v0": 700, "KP/ToolHang-v0": 700}  # else 400
+ONE_ARM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
+#: DP's transport_lowdim obs_keys (robot0's keys, then robot1's).
+TWO_ARM_KEYS = [*ONE_ARM_KEYS, "robot1_eef_pos", "robot1_eef_quat", "robot1_gripper_qpos"]
+NEW_IDS = ["KP/Transport-v0", "KP/ToolHang-v0"]
 
 
 @pytest.fixture(scope="module")
@@ -48,10 +60,14 @@ def _rollout(env, actions, **reset_kwargs):
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_dims_and_key_order_are_diffusion_policys(env_id):
     task = get_task(env_id)
-    assert task.obs_dim == DP_OBS_DIMS[env_id] and task.action_dim == 7
+    assert task.obs_dim == DP_OBS_DIMS[env_id]
+    assert task.action_dim == DP_ACTION_DIMS.get(env_id, 7)
     names = [f.name for f in task.observation]
-    assert names == ["object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
-    assert (task.max_episode_steps, task.control_dt, task.length_unit) == (400, 0.05, "m")
+    arm_keys = TWO_ARM_KEYS if env_id == "KP/Transport-v0" else ONE_ARM_KEYS
+    assert names == ["object", *arm_keys]
+    max_steps = DP_MAX_STEPS.get(env_id, 400)
+    assert (task.max_episode_steps, task.control_dt, task.length_unit) == (max_steps, 0.05, "m")
+    assert task.demos.expert is None or env_id not in NEW_IDS
 
 
 def test_importing_the_suite_does_not_import_robosuite():
@@ -60,7 +76,7 @@ def test_importing_the_suite_does_not_import_robosuite():
     assert out.stdout.split() == ["False", "False"]
 
 
-# One id in the default run (the three share the class); all under -m slow (~3 s each).
+# One id in the default run (the five share the class); all under -m slow (~3-10 s each).
 @pytest.mark.parametrize(
     "env_id", [ENV_IDS[0], *(pytest.param(e, marks=pytest.mark.slow) for e in ENV_IDS[1:])]
 )
@@ -83,6 +99,17 @@ def test_torchrl_check_env_specs():
         env.close()
 
 
+def test_torchrl_check_env_specs_two_arms():
+    env = make_env("KP/Transport-v0", seed=0, n_obs_steps=2)
+    try:
+        check_env_specs(env)
+        rollout = env.rollout(2)
+        assert rollout["observation"].shape == (2, 59) and rollout["action"].shape == (2, 14)
+        assert rollout["next", "eef_pos"].shape == (2, 2, 3)
+    finally:
+        env.close()
+
+
 # --- the docstring is the spec --------------------------------------------------------------------
 def _section(title: str, end: str) -> str:
     doc = RobomimicEnv.__doc__
@@ -96,23 +123,53 @@ def _rows(section: str) -> list[list[str]]:
 
 
 def test_observation_table_matches_spaces_and_layouts():
+    # The table's columns against the layouts; the spaces against the layouts: the next test.
     rows = _rows(_section("## Observation Space", "## Rewards"))
-    columns = ["Lift", "PickPlaceCan", "NutAssemblySquare"]
+    columns = ["Lift", "PickPlaceCan", "NutAssemblySquare", "TwoArmTransport", "ToolHang"]
+    words = ("Lift", "Can", "Square", "Transport", "ToolHang")
+    header = _section("## Observation Space", "| Key")
     for column, env_name in enumerate(columns, start=1):
         task = get_task(TASKS[env_name].env_id)
-        env = gym.make(task.env_id, disable_env_checker=True)
-        space = env.observation_space
-        env.close()
-        assert [r[0] for r in rows] == list(space) == [f.name for f in task.observation]
-        for row, field in zip(rows, task.observation):
-            assert int(row[column]) == space[field.name].shape[0] == field.dim
+        present = [r for r in rows if r[column] != "-"]  # "-": the task has no such key
+        assert [r[0] for r in present] == [f.name for f in task.observation]
+        for row, field in zip(present, task.observation):
+            assert int(row[column]) == field.dim == TASKS[env_name].key_dims[field.name]
             assert row[-1].split(",")[0] in field.unit
-        assert sum(int(r[column]) for r in rows) == DP_OBS_DIMS[task.env_id]
+        assert sum(int(r[column]) for r in present) == DP_OBS_DIMS[task.env_id]
+        assert f"{DP_OBS_DIMS[task.env_id]}-D for" in header
     info = _section("## Info", "## Starting State")
-    for env_name, word in zip(columns, ("Lift", "Can", "Square")):
+    for env_name, word in zip(columns, words):
         dim = TASKS[env_name].sim_state_dim
         assert f"{dim} {word}" in info
         assert get_task(TASKS[env_name].env_id).info_field("sim_state").shape == (dim,)
+    assert "Transport (2, 3)" in info
+    assert get_task("KP/Transport-v0").info_field("eef_pos").shape == (2, 3)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_the_spaces_match_the_layouts_and_the_measured_sizes(env_id):
+    # object_dim and sim_state_dim are constants measured once; a fresh sim must give them.
+    task = get_task(env_id)
+    env = gym.make(env_id, disable_env_checker=True)
+    try:
+        space = env.observation_space
+        assert list(space) == [f.name for f in task.observation]
+        assert [space[f.name].shape for f in task.observation] == [
+            (f.dim,) for f in task.observation
+        ]
+        assert env.action_space == gym.spaces.Box(-1.0, 1.0, (task.action_dim,), np.float32)
+        obs, info = env.reset(seed=0)
+        robosuite_env = env.unwrapped.robosuite_env
+        raw = robosuite_env._get_observations(force_update=True)
+        rm_task = env.unwrapped.task
+        assert raw[ROBOSUITE_OBJECT_KEY].shape == (rm_task.object_dim,) == obs["object"].shape
+        assert robosuite_env.sim.get_state().flatten().shape == (rm_task.sim_state_dim,)
+        assert robosuite_env.action_dim == task.action_dim
+        assert len(robosuite_env.robots) == rm_task.arms
+        eef = np.stack([obs[f"robot{i}_eef_pos"] for i in range(rm_task.arms)])
+        np.testing.assert_array_equal(info["eef_pos"], eef.reshape(info["eef_pos"].shape))
+    finally:
+        env.close()
 
 
 def test_action_table_matches_the_space_and_layout():
@@ -163,10 +220,11 @@ def test_reset_leaves_the_global_numpy_rng_alone(lift):
     assert np.random.random() == expected
 
 
-def test_a_recorded_initial_state_replays_exactly():
-    env = gym.make("KP/Can-v0")
+@pytest.mark.parametrize("env_id", ["KP/Can-v0", *NEW_IDS])
+def test_a_recorded_initial_state_replays_exactly(env_id):
+    env = gym.make(env_id)
     try:
-        actions = np.random.default_rng(1).uniform(-1, 1, (15, 7))
+        actions = np.random.default_rng(1).uniform(-1, 1, (15, *env.action_space.shape))
         observations, states = _rollout(env, actions, seed=11)
         _rollout(env, actions[:3], seed=12)
         replayed = _rollout(env, actions, options={"state": states[0]})
@@ -210,6 +268,41 @@ def test_bad_constructor_arguments_are_refused():
         RobomimicEnv(render_mode="human")
 
 
+def test_transport_takes_arm_0s_action_then_arm_1s():
+    env = gym.make("KP/Transport-v0")
+    try:
+        obs, info = env.reset(seed=0)
+        start = info["eef_pos"]
+        # Arm 0: +x of its base frame, which faces across the table (world +y); arm 1 holds.
+        action = np.zeros(14)
+        action[0] = 1.0
+        for _ in range(5):
+            obs, _, _, _, info = env.step(action)
+        moved = info["eef_pos"] - start
+        assert moved[0, 1] > 0.02 and abs(moved[0, 0]) < 0.01
+        assert np.linalg.norm(moved[1]) < 0.005
+        np.testing.assert_array_equal(info["eef_pos"][1], obs["robot1_eef_pos"])
+    finally:
+        env.close()
+
+
+def test_terminate_on_success_ends_the_episode_only_when_set(monkeypatch):
+    # No scripted Tool Hang expert reaches success here; robosuite's check is forced instead.
+    for terminate in (True, False):
+        env = gym.make("KP/ToolHang-v0", terminate_on_success=terminate)
+        try:
+            env.reset(seed=0)
+            rs = env.unwrapped.robosuite_env
+            monkeypatch.setattr(rs, "_check_success", lambda: True)
+            _, _, terminated, truncated, info = env.step(np.zeros(7))
+            assert info["is_success"] and terminated is terminate and not truncated
+            if terminate:
+                with pytest.raises(ResetNeeded):
+                    env.step(np.zeros(7))
+        finally:
+            env.close()
+
+
 def test_step_before_reset_and_after_termination_raise():
     env = RobomimicEnv()
     try:
@@ -220,8 +313,13 @@ def test_step_before_reset_and_after_termination_raise():
 
 
 # --- rendering ------------------------------------------------------------------------------------
-def test_rgb_array_render_shows_the_scene():
-    env = gym.make("KP/Lift-v0", render_mode="rgb_array", render_size=48)
+# Transport's offscreen renderer takes ~5 s to start: under -m slow (the code path is shared).
+@pytest.mark.parametrize(
+    "env_id",
+    ["KP/Lift-v0", "KP/ToolHang-v0", pytest.param("KP/Transport-v0", marks=pytest.mark.slow)],
+)
+def test_rgb_array_render_shows_the_scene(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", render_size=48)
     try:
         env.reset(seed=0)
         frame = env.render()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import gymnasium as gym
 import h5py
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from kan_policy.envs.robomimic.env import make_robosuite_env, restore_state
 from kan_policy.envs.robomimic.hdf5_io import export_robomimic_hdf5, import_robomimic_hdf5
 
 LIFT = get_task("KP/Lift-v0")
+TRANSPORT = get_task("KP/Transport-v0")
 # robomimic v0.1 (robosuite 1.2): one-part controller config, no env_version.
 V01_ENV_ARGS = {
     "env_name": "Lift",
@@ -49,9 +51,23 @@ V15_ENV_ARGS = {
 }
 
 
-def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=()):
+# robomimic's Transport files (robosuite 1.5 era): two Pandas, the older configuration name.
+TRANSPORT_ENV_ARGS = {
+    "env_name": "TwoArmTransport",
+    "env_version": "1.5.1",
+    "type": 1,
+    "env_kwargs": {
+        "robots": ["Panda", "Panda"],
+        "env_configuration": "single-arm-opposed",
+        "controller_configs": {"type": "BASIC", "body_parts": {"right": {"type": "OSC_POSE"}}},
+        "control_freq": 20,
+    },
+}
+
+
+def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=(), task=LIFT):
     rng = np.random.default_rng(0)
-    dims = {f.name: f.dim for f in LIFT.observation}
+    dims = {f.name: f.dim for f in task.observation}
     obs_keys = list(dims) if obs_keys is None else obs_keys
     with h5py.File(path, "w") as file:
         data = file.create_group("data")
@@ -62,8 +78,8 @@ def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=()):
             demo.attrs["num_samples"] = n
             demo.attrs["model_file"] = "<mujoco/>"
             arrays = {
-                "actions": rng.uniform(-1, 1, (n, 7)),
-                "states": rng.normal(size=(n, 32)),
+                "actions": rng.uniform(-1, 1, (n, task.action_dim)),
+                "states": rng.normal(size=(n, task.state_dim)),
                 "rewards": np.eye(n)[-1],
                 "dones": np.eye(n)[-1].astype(np.int64),
             }
@@ -97,6 +113,80 @@ def test_schema_exact_files_import(tmp_path, env_args):
         np.testing.assert_allclose(rows["next", "eef_pos"][4:].numpy(), eef)
     assert rows["next", "is_success"].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
     assert rows["next", "terminated"][:, 0].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
+
+
+def test_a_schema_exact_transport_file_imports_both_arms(tmp_path):
+    path = _write_file(tmp_path / "transport.hdf5", TRANSPORT_ENV_ARGS, task=TRANSPORT)
+    rows, metadata = read_dataset(import_robomimic_hdf5(path, root=tmp_path / "data"))
+    assert metadata["env_id"] == "KP/Transport-v0" and metadata["episode_lengths"] == [4, 3]
+    assert rows["observation"].shape == (7, 59) and rows["action"].shape == (7, 14)
+    with h5py.File(path) as file:
+        demo = file["data/demo_0"]
+        expected = np.concatenate([demo[f"obs/{f.name}"][()] for f in TRANSPORT.observation], 1)
+        np.testing.assert_allclose(rows["observation"][:4].numpy(), expected, rtol=1e-6)
+        eef = [demo[f"next_obs/robot{i}_eef_pos"][()] for i in (0, 1)]
+        np.testing.assert_allclose(rows["next", "eef_pos"][:4].numpy(), np.stack(eef, 1))
+
+
+def test_a_transport_file_without_robot1_keys_is_refused(tmp_path):
+    keys = [f.name for f in TRANSPORT.observation if f.name != "robot1_eef_quat"]
+    path = _write_file(tmp_path / "t.hdf5", TRANSPORT_ENV_ARGS, obs_keys=keys, task=TRANSPORT)
+    with pytest.raises(ValueError, match="lacks 'robot1_eef_quat'"):
+        import_robomimic_hdf5(path, root=tmp_path / "data")
+
+
+def test_a_recorded_transport_episode_exports_and_imports_back(tmp_path):
+    # Five random-action steps of the env written as robomimic writes them (real states),
+    # imported, exported and imported again: every column, robot1's keys included, survives.
+    env = gym.make("KP/Transport-v0")
+    obs, info = env.reset(seed=0)
+    steps = {"obs": [], "next_obs": [], "states": [], "actions": []}
+    for action in np.random.default_rng(0).uniform(-1, 1, (5, 14)):
+        steps["obs"].append(obs)
+        steps["states"].append(info["sim_state"])
+        steps["actions"].append(action)
+        obs, _, _, _, info = env.step(action)
+        steps["next_obs"].append(obs)
+    model_file = env.unwrapped.robosuite_env.sim.model.get_xml()
+    env.close()
+    path = tmp_path / "recorded.hdf5"
+    with h5py.File(path, "w") as file:
+        data = file.create_group("data")
+        data.attrs["total"] = 5
+        data.attrs["env_args"] = json.dumps(TRANSPORT_ENV_ARGS)
+        demo = data.create_group("demo_0")
+        demo.attrs["num_samples"] = 5
+        demo.attrs["model_file"] = model_file
+        demo.create_dataset("actions", data=np.stack(steps["actions"]))
+        demo.create_dataset("states", data=np.stack(steps["states"]))
+        demo.create_dataset("rewards", data=np.zeros(5))
+        demo.create_dataset("dones", data=np.eye(5, dtype=np.int64)[-1])
+        for prefix in ("obs", "next_obs"):
+            for key in steps[prefix][0]:
+                demo.create_dataset(
+                    f"{prefix}/{key}", data=np.stack([o[key] for o in steps[prefix]])
+                )
+    imported = import_robomimic_hdf5(path, root=tmp_path / "a")
+    out = export_robomimic_hdf5(imported, tmp_path / "transport.hdf5")
+    with h5py.File(out) as file:
+        kwargs = json.loads(file["data"].attrs["env_args"])["env_kwargs"]
+        assert kwargs["robots"] == ["Panda", "Panda"] and kwargs["env_configuration"] == "opposed"
+        demo = file["data/demo_0"]
+        assert demo["actions"].shape == (5, 14) and demo["states"].shape == (5, 115)
+        assert demo["obs/object"].shape == (5, 41)
+        recorded = np.stack([o["robot1_eef_pos"] for o in steps["next_obs"]])
+        # (the dataset stores float32 observations)
+        np.testing.assert_allclose(demo["next_obs/robot1_eef_pos"][()], recorded, rtol=1e-6)
+    first, _ = read_dataset(imported)
+    back, _ = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "b"))
+    # next.eef_pos (float64) is read from next_obs: the export's float32-rounded observation.
+    assert back["next", "eef_pos"].shape == (5, 2, 3)
+    np.testing.assert_allclose(
+        back["next", "eef_pos"].numpy(), first["next", "eef_pos"].numpy(), rtol=1e-6
+    )
+    for key in ("observation", "action", "state", "next.observation", "next.is_success"):
+        original, again = first.flatten_keys(".")[key], back.flatten_keys(".")[key]
+        np.testing.assert_array_equal(original.numpy(), again.numpy(), err_msg=key)
 
 
 @pytest.mark.parametrize(

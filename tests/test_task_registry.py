@@ -96,3 +96,22 @@ def test_a_registered_id_is_not_replaced_silently():
 
     with pytest.raises(ValueError, match="registered already"):
         register_task(get_task("KP/PushT-v0"))
+
+
+@pytest.mark.parametrize(
+    ("shape", "count"),
+    [((2,), 1), ((3,), 1), ((2, 3), 2), ((1, 2), 1), ((2, 2, 3), 0), ((2, 4), 0), ((0, 3), 0)],
+)
+def test_end_effector_shapes_one_or_several_paths(shape, count):
+    # (2|3,): one end effector; (E, 2|3): E of them (e.g. two arms), measured path by path.
+    task = get_task("KP/PushT-v0")
+    fields = tuple(
+        dataclasses.replace(f, shape=shape) if f.key == task.end_effector_key else f
+        for f in task.info_fields
+    )
+    if count == 0:
+        with pytest.raises(ValueError, match=r"\(E, 2\|3\)"):
+            dataclasses.replace(task, info_fields=fields)
+    else:
+        assert dataclasses.replace(task, info_fields=fields).end_effector_count == count
+    assert get_task("KP/Transport-v0").end_effector_count == 2

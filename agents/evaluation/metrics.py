@@ -2,6 +2,10 @@
 
 All functions are pure numpy and take executed end-effector positions ``(N, 2)`` or ``(N, 3)``
 sampled at the control period ``dt`` (seconds). 2-D positions are embedded as ``(x, y, 0)``.
+A task with several end effectors (e.g. two arms) records ``(N, E, 2|3)``: E paths, which
+:func:`trajectory_metrics` measures one by one (:func:`path_trajectory_metrics`) and combines
+into one number per metric, the mean over the paths (:func:`combine_path_metrics`), as the
+paper reports one value per episode.
 
 Conventions:
 
@@ -550,13 +554,86 @@ def mean_score(episode_rewards: Sequence[ArrayLike]) -> float:
     return float(np.mean(maxima))
 
 
+def end_effector_paths(positions: ArrayLike) -> tuple[np.ndarray, ...]:
+    """The end-effector paths of an episode's positions.
+
+    Args:
+        positions: ``(N, 2|3)`` (one end effector) or ``(N, E, 2|3)`` (E of them), finite.
+
+    Returns:
+        One float64 ``(N, 2|3)`` array per end effector, in order.
+
+    Raises:
+        ValueError: Another shape, ``E = 0``, or a value that is not finite.
+    """
+    array = np.asarray(positions, dtype=np.float64)
+    if array.ndim not in (2, 3) or array.shape[-1] not in (2, 3) or 0 in array.shape[1:]:
+        raise ValueError(
+            f"positions must have shape (N, 2|3) or (N, E, 2|3) with E >= 1, got {array.shape}"
+        )
+    paths = (array,) if array.ndim == 2 else tuple(array[:, e] for e in range(array.shape[1]))
+    for path in paths:
+        as_positions_3d(path)  # finite
+    return paths
+
+
+def path_trajectory_metrics(
+    positions: ArrayLike, dt: float, settings: TrajectoryMetricSettings
+) -> list[dict[str, MetricResult]]:
+    """The smoothness metrics of each end-effector path (:func:`end_effector_paths`).
+
+    Args:
+        positions: Executed positions ``(N, 2|3)`` or ``(N, E, 2|3)``, in ``settings.length_unit``.
+        dt: Control period in seconds.
+        settings: Units, ``v_ε``, speed gate and smoothing.
+
+    Returns:
+        One :func:`trajectory_metrics` result per path, in order.
+    """
+    return [trajectory_metrics(path, dt, settings) for path in end_effector_paths(positions)]
+
+
+def combine_path_metrics(per_path: Sequence[Mapping[str, MetricResult]]) -> dict[str, MetricResult]:
+    """One result per metric from the results of several end-effector paths: their mean.
+
+    The value is the mean over the paths whose value is defined (``NaN`` if none is); the
+    sample counts add up; ``settings`` are the first path's plus ``paths`` (their number) and
+    ``combined_over_paths`` (``"mean"``). A single path's results are returned unchanged.
+
+    Args:
+        per_path: :func:`trajectory_metrics` results of each path (at least one).
+
+    Returns:
+        Metric name → combined result.
+    """
+    if not per_path:
+        raise ValueError("per_path must hold the metrics of at least one path")
+    if len(per_path) == 1:
+        return dict(per_path[0])
+    combined = {}
+    for name, first in per_path[0].items():
+        results = [metrics[name] for metrics in per_path]
+        defined = [r.value for r in results if not r.is_nan]
+        combined[name] = MetricResult(
+            name=first.name,
+            value=float(np.mean(defined)) if defined else math.nan,
+            unit=first.unit,
+            n_samples=sum(r.n_samples for r in results),
+            n_excluded=sum(r.n_excluded for r in results),
+            settings={**first.settings, "paths": len(results), "combined_over_paths": "mean"},
+        )
+    return combined
+
+
 def trajectory_metrics(
     positions: ArrayLike, dt: float, settings: TrajectoryMetricSettings
 ) -> dict[str, MetricResult]:
     """All smoothness metrics of one trajectory under one task's settings.
 
     Args:
-        positions: Executed positions, shape ``(N, 2|3)``, in ``settings.length_unit``.
+        positions: Executed positions, shape ``(N, 2|3)``, in ``settings.length_unit``; or
+            ``(N, E, 2|3)``, E end-effector paths, each measured on its own and then averaged
+            (:func:`combine_path_metrics`).
         dt: Control period in seconds.
         settings: Units, ``v_ε``, speed gate and smoothing.
 
@@ -564,6 +641,8 @@ def trajectory_metrics(
         ``{"curvature", "curvature_gated", "curvature_arc_weighted", "dsj"}`` → result; DSJ uses the
         paper's path-length normalisation.
     """
+    if np.ndim(positions) == 3:
+        return combine_path_metrics(path_trajectory_metrics(positions, dt, settings))
     common = {
         "length_unit": settings.length_unit,
         "speed_epsilon": settings.speed_epsilon,

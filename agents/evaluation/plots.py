@@ -17,16 +17,22 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
-from kan_policy.agents.evaluation.metrics import local_curvature
+from kan_policy.agents.evaluation.metrics import end_effector_paths, local_curvature
 from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
 GoalOutline = np.ndarray | Callable[[Axes], None]
 
 
-def _segment_curvature(record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray]:
+def _segment_curvatures(record: EpisodeRecord) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`_segment_curvature` of each end-effector path of a record."""
+    return [_segment_curvature(record, path) for path in end_effector_paths(record.positions)]
+
+
+def _segment_curvature(
+    record: EpisodeRecord, positions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Polyline segments ``(N-1, 2, 2)`` in the x-y plane and one curvature per segment."""
-    positions = record.positions
     sigma = None if math.isnan(record.smoothing_sigma) else record.smoothing_sigma
     curvature, _ = local_curvature(
         positions, record.dt, speed_epsilon=record.speed_epsilon, smoothing_sigma=sigma
@@ -77,7 +83,8 @@ def plot_trajectories(
     """Draw agent paths, coloured by local curvature on a log scale, one panel per method.
 
     In the spirit of the paper's Fig. 1. Curvature uses each record's ``speed_epsilon`` (and
-    smoothing); 3-D positions are projected on the x-y plane. The colour range is the 2nd-98th
+    smoothing); 3-D positions are projected on the x-y plane; a record with several end
+    effectors draws each one's path. The colour range is the 2nd-98th
     percentile of all plotted curvatures (values outside are clipped); undefined values are grey.
 
     Args:
@@ -114,7 +121,9 @@ def plot_trajectories(
     if len(units) != 1:
         raise ValueError(f"all records must share one length unit, got {sorted(units)}")
     unit = units.pop()
-    lines = {m: [_segment_curvature(r) for r in records] for m, records in drawn.items()}
+    lines = {
+        m: [s for r in records for s in _segment_curvatures(r)] for m, records in drawn.items()
+    }
     norm = _colour_norm([c for per_method in lines.values() for _, c in per_method])
     if extent is None:
         extent = _data_extent(drawn)
@@ -134,7 +143,7 @@ def plot_trajectories(
             ax.plot(*segments[0, 0], marker="o", color="black", ms=4)
             ax.plot(*segments[-1, 1], marker="x", color="red", ms=6)
         n_success = sum(r.success for r in drawn[method])
-        ax.set_title(f"{method}: {len(per_method)} episodes, {n_success} successful")
+        ax.set_title(f"{method}: {len(drawn[method])} episodes, {n_success} successful")
         ax.set_xlim(extent[0], extent[1])
         ax.set_ylim(*(extent[3], extent[2]) if invert_y else (extent[2], extent[3]))
         ax.set_aspect("equal")
@@ -148,7 +157,14 @@ def plot_trajectories(
 
 
 def _data_extent(drawn: Mapping[str, Sequence[EpisodeRecord]]) -> tuple[float, float, float, float]:
-    xy = np.concatenate([r.positions[:, :2] for records in drawn.values() for r in records])
+    xy = np.concatenate(
+        [
+            p[:, :2]
+            for records in drawn.values()
+            for r in records
+            for p in end_effector_paths(r.positions)
+        ]
+    )
     low, high = xy.min(axis=0), xy.max(axis=0)
     margin = 0.05 * max(float((high - low).max()), 1e-9)
     return (low[0] - margin, high[0] + margin, low[1] - margin, high[1] + margin)

@@ -2,7 +2,10 @@
 
 A record holds everything needed to re-aggregate an evaluation without rerunning rollouts: the
 outcome (success, score, time), the executed positions and the smoothness metrics computed from them
-with the settings (``v_ε``, speed gate) written next to them.
+with the settings (``v_ε``, speed gate) written next to them. A task with several end effectors
+(e.g. two arms) stores positions ``(N, E, 2|3)``; its curvature and DSJ fields are the mean over
+the E paths (:func:`~kan_policy.agents.evaluation.metrics.combine_path_metrics`), and
+``path_metrics`` keeps each path's values (JSON files only; CSV files hold the scalars).
 """
 
 from __future__ import annotations
@@ -19,11 +22,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from kan_policy.agents.evaluation.metrics import (
+    MetricResult,
     TrajectoryMetricSettings,
-    as_positions_3d,
+    combine_path_metrics,
+    end_effector_paths,
     execution_time,
+    path_trajectory_metrics,
     task_metric_settings,
-    trajectory_metrics,
 )
 from kan_policy.envs.task_registry import TaskSpec
 
@@ -49,6 +54,7 @@ class EpisodeRecord:
         curvature_gated: Mean curvature over samples faster than ``min_speed``.
         curvature_arc_weighted: Arc-length-weighted mean curvature.
         dsj: Dimensionless squared jerk, eq. (12), path-length normalised.
+            (With several end effectors, each of these four is the mean over their paths.)
         speed_epsilon: ``v_ε`` in ``length_unit``/s used for the curvatures.
         min_speed: Speed gate in ``length_unit``/s used for ``curvature_gated``.
         smoothing_sigma: Gaussian smoothing (samples) applied before the metrics; ``NaN`` = none.
@@ -58,7 +64,11 @@ class EpisodeRecord:
         training_seed: Seed of the training run that produced the checkpoint.
         variant: Method name, e.g. ``"DP-C"``, ``"KP-C"``, ``"DP-T"``, ``"KP-T"``.
         task: Task name (the registered env id).
-        positions: Executed positions ``(N, 2|3)`` in ``length_unit``, or ``None`` (CSV files).
+        positions: Executed positions ``(N, 2|3)``, or ``(N, E, 2|3)`` for E end effectors, in
+            ``length_unit``; ``None`` (CSV files).
+        path_metrics: With ``(N, E, 2|3)`` positions, metric name (``curvature``,
+            ``curvature_gated``, ``curvature_arc_weighted``, ``dsj``) → its E per-path values;
+            ``None`` for one end effector (and in CSV files).
     """
 
     seed: int
@@ -83,6 +93,7 @@ class EpisodeRecord:
     variant: str
     task: str
     positions: np.ndarray | None = None
+    path_metrics: Mapping[str, tuple[float, ...]] | None = None
 
     def __post_init__(self) -> None:
         for name in ("seed", "steps", "checkpoint_step", "training_seed"):
@@ -121,9 +132,22 @@ class EpisodeRecord:
                 raise TypeError(f"EpisodeRecord.{name} must be a non-empty string, got {value!r}")
         if self.positions is not None:
             positions = np.array(self.positions, dtype=np.float64)
-            as_positions_3d(positions)
+            end_effector_paths(positions)
             positions.setflags(write=False)
             object.__setattr__(self, "positions", positions)
+        if self.path_metrics is not None:
+            values = {
+                str(name): tuple(math.nan if v is None else float(v) for v in per_path)
+                for name, per_path in dict(self.path_metrics).items()
+            }
+            counts = {len(v) for v in values.values()}
+            if self.positions is not None and np.ndim(self.positions) == 3:
+                counts.add(np.shape(self.positions)[1])
+            if len(counts) > 1:
+                raise ValueError(
+                    "EpisodeRecord.path_metrics must give every metric once per end-effector path"
+                )
+            object.__setattr__(self, "path_metrics", values)
 
     @property
     def log10_dsj(self) -> float:
@@ -137,9 +161,10 @@ class EpisodeRecord:
         return TrajectoryMetricSettings(self.length_unit, self.speed_epsilon, self.min_speed, sigma)
 
     def scalars(self) -> dict[str, float | int | bool | str]:
-        """Every field except ``positions``, plus ``log10_dsj``."""
+        """Every field except ``positions`` and ``path_metrics``, plus ``log10_dsj``."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         values.pop("positions")
+        values.pop("path_metrics")
         values["log10_dsj"] = self.log10_dsj
         return values
 
@@ -150,9 +175,10 @@ class EpisodeRecord:
             _same_value(a, b)
             for a, b in zip(self.scalars().values(), other.scalars().values(), strict=True)
         )
+        same_paths = _same_path_metrics(self.path_metrics, other.path_metrics)
         if self.positions is None or other.positions is None:
-            return same_scalars and self.positions is other.positions
-        return same_scalars and np.array_equal(self.positions, other.positions)
+            return same_scalars and same_paths and self.positions is other.positions
+        return same_scalars and same_paths and np.array_equal(self.positions, other.positions)
 
 
 _FLOAT_FIELDS = (
@@ -171,14 +197,42 @@ _FLOAT_FIELDS = (
 )
 _INT_FIELDS = ("seed", "steps", "checkpoint_step", "training_seed")
 SCALAR_FIELDS: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(EpisodeRecord) if f.name != "positions"
+    f.name for f in dataclasses.fields(EpisodeRecord) if f.name not in ("positions", "path_metrics")
 )
+#: The record fields the trajectory metrics fill (one value; per path in ``path_metrics``).
+_METRIC_FIELDS = ("curvature", "curvature_gated", "curvature_arc_weighted", "dsj")
 
 
 def _same_value(a: object, b: object) -> bool:
     if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
         return True
     return a == b
+
+
+def _same_path_metrics(
+    a: Mapping[str, tuple[float, ...]] | None, b: Mapping[str, tuple[float, ...]] | None
+) -> bool:
+    if a is None or b is None:
+        return a is b
+    return a.keys() == b.keys() and all(
+        len(a[k]) == len(b[k]) and all(map(_same_value, a[k], b[k])) for k in a
+    )
+
+
+def _metric_fields(
+    positions: ArrayLike, dt: float, settings: TrajectoryMetricSettings
+) -> dict[str, object]:
+    """The record's metric fields of positions: the four values and ``path_metrics``."""
+    per_path = path_trajectory_metrics(positions, dt, settings)
+    metrics: dict[str, MetricResult] = combine_path_metrics(per_path)
+    fields: dict[str, object] = {name: metrics[name].value for name in _METRIC_FIELDS}
+    several = np.ndim(positions) == 3
+    fields["path_metrics"] = (
+        {name: tuple(m[name].value for m in per_path) for name in _METRIC_FIELDS}
+        if several
+        else None
+    )
+    return fields
 
 
 def build_episode_record(
@@ -201,8 +255,8 @@ def build_episode_record(
     """Compute the trajectory metrics of one episode and wrap everything in a record.
 
     Args:
-        positions: Executed positions ``(N, 2|3)`` from reset to termination, in
-            ``settings.length_unit``.
+        positions: Executed positions ``(N, 2|3)`` (or ``(N, E, 2|3)``, E end effectors) from
+            reset to termination, in ``settings.length_unit``.
         dt: Control period in seconds.
         steps: Env steps until termination (first success or the cap).
         success: Whether the episode succeeded.
@@ -220,7 +274,6 @@ def build_episode_record(
     Returns:
         The record, with positions stored.
     """
-    metrics = trajectory_metrics(positions, dt, settings)
     return EpisodeRecord(
         seed=seed,
         success=success,
@@ -230,10 +283,7 @@ def build_episode_record(
         execution_time=execution_time(steps, dt).value,
         dt=dt,
         length_unit=settings.length_unit,
-        curvature=metrics["curvature"].value,
-        curvature_gated=metrics["curvature_gated"].value,
-        curvature_arc_weighted=metrics["curvature_arc_weighted"].value,
-        dsj=metrics["dsj"].value,
+        **_metric_fields(positions, dt, settings),
         speed_epsilon=settings.speed_epsilon,
         min_speed=settings.min_speed,
         smoothing_sigma=_sigma_field(settings),
@@ -282,7 +332,8 @@ def recompute_metrics(
         settings: New settings; ``None`` reuses the record's own.
 
     Returns:
-        A copy with curvature, DSJ, ``speed_epsilon`` and ``min_speed`` updated.
+        A copy with curvature, DSJ (and ``path_metrics``), ``speed_epsilon`` and ``min_speed``
+        updated.
     """
     if record.positions is None:
         raise ValueError(
@@ -294,13 +345,9 @@ def recompute_metrics(
             f"settings.length_unit={settings.length_unit!r} differs from the record's "
             f"{record.length_unit!r}; convert the positions first"
         )
-    metrics = trajectory_metrics(record.positions, record.dt, settings)
     return dataclasses.replace(
         record,
-        curvature=metrics["curvature"].value,
-        curvature_gated=metrics["curvature_gated"].value,
-        curvature_arc_weighted=metrics["curvature_arc_weighted"].value,
-        dsj=metrics["dsj"].value,
+        **_metric_fields(record.positions, record.dt, settings),
         speed_epsilon=settings.speed_epsilon,
         min_speed=settings.min_speed,
         smoothing_sigma=_sigma_field(settings),
@@ -343,6 +390,10 @@ def _record_from_mapping(values: dict, with_positions: bool) -> EpisodeRecord:
     if with_positions:
         positions = values.get("positions")
         kwargs["positions"] = None if positions is None else np.asarray(positions, dtype=np.float64)
+        path_metrics = values.get("path_metrics")
+        if path_metrics is not None and not isinstance(path_metrics, dict):
+            raise ValueError("path_metrics must be an object of per-path value lists")
+        kwargs["path_metrics"] = path_metrics
     return EpisodeRecord(**kwargs)
 
 
@@ -374,6 +425,14 @@ def _check_records(records: Iterable[EpisodeRecord]) -> list[EpisodeRecord]:
     return records
 
 
+def _json_path_metrics(record: EpisodeRecord) -> dict[str, object]:
+    # Written only for several end effectors: one-path files stay as they were.
+    if record.path_metrics is None:
+        return {}
+    values = {k: [_json_scalar(v) for v in per_path] for k, per_path in record.path_metrics.items()}
+    return {"path_metrics": values}
+
+
 def save_records_json(records: Iterable[EpisodeRecord], path: str | Path) -> Path:
     """Write records, positions included, to a JSON file (undefined metrics stored as ``null``).
 
@@ -394,6 +453,7 @@ def save_records_json(records: Iterable[EpisodeRecord], path: str | Path) -> Pat
             {
                 **{name: _json_scalar(value) for name, value in record.scalars().items()},
                 "positions": None if record.positions is None else record.positions.tolist(),
+                **_json_path_metrics(record),
             }
             for record in records
         ],

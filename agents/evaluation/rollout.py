@@ -6,7 +6,9 @@ stops stepping an env once it is done (success terminates, the step cap truncate
 first ``done`` marks the episode's end. The env factory owns seeding: env ``i`` of a round
 starting at ``first_seed`` must start from ``reset(seed=first_seed + i)``. The task says how an
 episode's outcome is read from the recorded ``info`` entries and which of them holds the
-end-effector positions of the trajectory metrics.
+end-effector positions of the trajectory metrics: ``(2|3,)`` per step for one end effector, or
+``(E, 2|3)`` for E of them (e.g. two arms), whose record holds each path's metrics and, as its
+curvature and DSJ, their mean over the paths (``records``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""robomimic's single-arm tasks on robosuite as Gymnasium envs (low-dim observations)."""
+"""robomimic's tasks on robosuite as Gymnasium envs (low-dim observations)."""
 
 from __future__ import annotations
 
@@ -16,14 +16,12 @@ from gymnasium.utils import EzPickle
 
 from kan_policy.envs.array_checks import finite_vector
 from kan_policy.envs.robomimic.task import (
-    ACTION_DIM,
     CONTROL_FREQ,
     OBJECT_KEY,
-    OBS_KEYS,
     ROBOT,
-    ROBOT_KEYS,
     TASKS,
     RobomimicTask,
+    eef_shape,
 )
 from kan_policy.envs.seeding import check_seed_range
 
@@ -44,21 +42,27 @@ _IMPORT_NOTICES = (
 def robosuite_kwargs(env_name: str, *, offscreen: bool = False) -> dict[str, Any]:
     """The ``robosuite.make`` keyword arguments of a task (robomimic's ``env_kwargs``).
 
-    Panda, the BASIC composite controller (OSC_POSE, delta input, GRIP gripper), 20 Hz, sparse
-    reward, object observations, no camera observations, ``hard_reset=False`` and
-    ``ignore_done=True`` (the wrapper ends episodes).
+    A Panda per arm (Transport: two, ``env_configuration="opposed"``), the BASIC composite
+    controller (OSC_POSE, delta input, GRIP gripper), 20 Hz, sparse reward, object
+    observations, no camera observations, ``hard_reset=False`` and ``ignore_done=True`` (the
+    wrapper ends episodes).
 
     Args:
         env_name: A robosuite env name of :data:`~kan_policy.envs.robomimic.task.TASKS`.
         offscreen: Create the offscreen renderer (for ``render()``).
     """
-    _task(env_name)
+    task = _task(env_name)
     controller = import_robosuite().load_composite_controller_config(controller="BASIC")
-    # The single arm's parts only (robosuite warns about each configured part a robot lacks).
+    # The arm's parts only (robosuite warns about each configured part a robot lacks); robosuite
+    # gives each robot of a two-arm env a copy of this config.
     controller["body_parts"] = {"right": controller["body_parts"]["right"]}
+    configuration = {}
+    if task.env_configuration is not None:
+        configuration["env_configuration"] = task.env_configuration
     return {
         "env_name": env_name,
-        "robots": [ROBOT],
+        "robots": [ROBOT] * task.arms,
+        **configuration,
         "controller_configs": controller,
         "control_freq": CONTROL_FREQ,
         "reward_shaping": False,
@@ -158,22 +162,31 @@ def _global_numpy_seed(seed: int) -> Iterator[None]:
 
 
 class RobomimicEnv(gym.Env, EzPickle):
-    r"""robomimic's Lift, Can and Square on robosuite 1.5 with low-dim observations.
+    r"""robomimic's Lift, Can, Square, Transport and Tool Hang on robosuite 1.5 (low-dim obs).
 
     ## Description
-    A Panda arm with its parallel gripper on a table (robosuite 1.5.1, MuJoCo 3.3.7-3.9),
+    Panda arms with their parallel grippers at a table (robosuite 1.5.1, MuJoCo 3.3.7-3.9),
     as in robomimic's datasets and Diffusion Policy's low-dim robomimic experiments. `env_name`
     picks the task: `"Lift"` (`KP/Lift-v0`: lift the cube above the table), `"PickPlaceCan"`
-    (`KP/Can-v0`: put the can into its bin quadrant) or `"NutAssemblySquare"` (`KP/Square-v0`:
-    put the square nut onto its peg). Control at 20 Hz (0.05 s per `step`, 25 physics substeps of
-    2 ms) through robosuite's BASIC composite controller: OSC_POSE for the arm (kp 150, critical
-    damping, input relative to the current end-effector pose, in the robot base frame, which is
-    parallel to the world frame) and the GRIP gripper controller. No camera observations are
-    computed; the offscreen renderer exists only with `render_mode="rgb_array"`.
+    (`KP/Can-v0`: put the can into its bin quadrant), `"NutAssemblySquare"` (`KP/Square-v0`:
+    put the square nut onto its peg), `"TwoArmTransport"` (`KP/Transport-v0`, two arms: lift
+    the lid off the start bin, take out the hammer and hand it over into the target bin, and
+    move the trash cube from the target bin into the trash bin) or `"ToolHang"`
+    (`KP/ToolHang-v0`: insert the frame into the stand, then hang the tool on it). One arm,
+    except Transport: two arms facing each other across the table (robosuite's
+    `env_configuration="opposed"`, robomimic's "single-arm-opposed"; arm 0 at y = -0.81 m,
+    arm 1 at y = +0.81 m). Control at 20 Hz (0.05 s per `step`, 25 physics substeps of 2 ms)
+    through robosuite's BASIC composite controller per arm: OSC_POSE (kp 150, critical
+    damping, input relative to the current end-effector pose, in that arm's base frame) and
+    the GRIP gripper controller. A one-arm base frame is parallel to the world
+    frame; Transport's are turned about z so that each arm's +x points across the table
+    (arm 0: world +y, arm 1: world -y). No camera observations are computed; the offscreen
+    renderer exists only with `render_mode="rgb_array"`.
 
     ## Action Space
-    `Box(-1.0, 1.0, (7,), float32)`. Values outside the box are clipped to it; NaN/inf or a shape
-    other than (7,) raises `ValueError`.
+    `Box(-1.0, 1.0, (7,), float32)`; Transport `Box(-1.0, 1.0, (14,), float32)`: the seven
+    entries below for arm 0, then for arm 1 (robosuite's order). Values outside the box are
+    clipped to it; NaN/inf or another shape raises `ValueError`.
 
     | Num | Action                                   | Min | Max | Type (Unit) |
     |-----|------------------------------------------|-----|-----|-------------|
@@ -183,51 +196,65 @@ class RobomimicEnv(gym.Env, EzPickle):
 
     ## Observation Space
     `Dict` of robomimic's low-dim keys, each a float64 `Box(-inf, inf)`; the suite flattens it in
-    this order (Diffusion Policy's `obs_keys`): 19-D for Lift, 23-D for Can and Square.
+    this order (Diffusion Policy's `obs_keys`): 19-D for Lift, 23-D for Can and Square, 59-D for
+    Transport, 53-D for Tool Hang (- : no such key).
 
-    | Key                 | Lift | Can | Square | Unit          |
-    |---------------------|------|-----|--------|---------------|
-    | object              | 10   | 14  | 14     | m, quaternion |
-    | robot0_eef_pos      | 3    | 3   | 3      | m             |
-    | robot0_eef_quat     | 4    | 4   | 4      | quaternion    |
-    | robot0_gripper_qpos | 2    | 2   | 2      | m             |
+    | Key                 | Lift | Can | Square | Transport | ToolHang | Unit          |
+    |---------------------|------|-----|--------|-----------|----------|---------------|
+    | object              | 10   | 14  | 14     | 41        | 44       | m, quaternion |
+    | robot0_eef_pos      | 3    | 3   | 3      | 3         | 3        | m             |
+    | robot0_eef_quat     | 4    | 4   | 4      | 4         | 4        | quaternion    |
+    | robot0_gripper_qpos | 2    | 2   | 2      | 2         | 2        | m             |
+    | robot1_eef_pos      | -    | -   | -      | 3         | -        | m             |
+    | robot1_eef_quat     | -    | -   | -      | 4         | -        | quaternion    |
+    | robot1_gripper_qpos | -    | -   | -      | 2         | -        | m             |
 
     `object` is robosuite's `object-state`: for Lift the cube position (3), quaternion (4) and
     gripper-to-cube vector (3); for Can and Square the object position (3), quaternion (4),
-    and its position (3) and quaternion (4) in the end-effector frame. `robot0_eef_pos` is the
-    grip site in the world frame, `robot0_eef_quat` its orientation (x, y, z, w), and
-    `robot0_gripper_qpos` the two finger joints.
+    and its position (3) and quaternion (4) in the end-effector frame; for Transport the
+    payload (hammer), trash and lid-handle positions and quaternions (21), the target- and
+    trash-bin positions (6), the flags payload-in-target-bin and trash-in-trash-bin (2), and
+    the vectors from gripper 0 to the payload and the lid handle and from gripper 1 to the
+    payload and the trash (12); for Tool Hang, for the stand's base, the frame and the tool in
+    turn, its position (3) and quaternion (4) in the end-effector frame, then in the world
+    frame (42), and the flags frame-assembled and tool-on-frame (2). `robotN_eef_pos` is arm
+    N's grip site in the world frame, `robotN_eef_quat` its orientation (x, y, z, w), and
+    `robotN_gripper_qpos` its two finger joints.
 
     ## Rewards
     robosuite's sparse reward: 1.0 after a step that ends in success, else 0.0.
 
     ## Success Criteria
     robosuite's `_check_success()` after the step: Lift, the cube's bottom more than 4 cm above
-    the table; Can, the can inside its bin quadrant; Square, the nut around its peg.
+    the table; Can, the can inside its bin quadrant; Square, the nut around its peg; Transport,
+    the payload in the target bin and the trash in the trash bin; Tool Hang, the frame
+    assembled into the upright stand and the tool hanging on the frame.
     `info["is_success"]`.
 
     ## Info
-    `is_success` (np.bool_), `eef_pos` ((3,) float64, m: the end-effector position, for the
-    trajectory metrics), `sim_state` ((D,) float64: the flattened MuJoCo state
-    ``[time, qpos, qvel]``; D = 32 Lift, 71 Can, 45 Square), after `reset` and every `step`.
+    `is_success` (np.bool_), `eef_pos` (float64, m: the end-effector position, for the
+    trajectory metrics; (3,), Transport (2, 3): arm 0's, then arm 1's), `sim_state`
+    ((D,) float64: the flattened MuJoCo state ``[time, qpos, qvel]``; D = 32 Lift, 71 Can,
+    45 Square, 115 Transport, 58 ToolHang), after `reset` and every `step`.
 
     ## Starting State
-    robosuite's reset draw: the object(s) placed by the task's placement sampler and the arm at
-    its home joint configuration plus Gaussian noise (std 0.02 rad). robosuite draws both from
-    NumPy's global RNG, so `reset(seed=s)` runs robosuite's reset with the global RNG seeded
-    with `s` and restores the global RNG afterwards: the same seed gives the same initial state
-    and, under the same actions, the same trajectory, whatever ran before. `reset()` without a
-    seed draws one from `self.np_random`. `options={"state": sim_state}` first resets (with
-    `seed`, if given), then sets that flattened MuJoCo state (an `info["sim_state"]` of the same
-    task). Seeds outside ``[0, 2**32)`` raise `ValueError`. The MJCF model is built once per env
-    (`hard_reset=False`).
+    robosuite's reset draw: the object(s) placed by the task's placement sampler and each arm
+    at its home joint configuration plus Gaussian noise (std 0.02 rad). robosuite draws both
+    from NumPy's global RNG, so `reset(seed=s)` runs robosuite's reset with the global RNG
+    seeded with `s` and restores the global RNG afterwards: the same seed gives the same
+    initial state and, under the same actions, the same trajectory, whatever ran before.
+    `reset()` without a seed draws one from `self.np_random`. `options={"state": sim_state}`
+    first resets (with `seed`, if given), then sets that flattened MuJoCo state (an
+    `info["sim_state"]` of the same task). Seeds outside ``[0, 2**32)`` raise `ValueError`. The
+    MJCF model is built once per env (`hard_reset=False`).
 
     ## Episode End
     ### Termination
     On success if `terminate_on_success` (the default); never otherwise. Stepping after
     termination or before the first reset raises `gymnasium.error.ResetNeeded`.
     ### Truncation
-    Never by the env; `gym.make` adds `TimeLimit(400)` (Diffusion Policy's `max_steps`).
+    Never by the env; `gym.make` adds `TimeLimit` at Diffusion Policy's `max_steps`: 400 for
+    Lift, Can and Square, 700 for Transport and Tool Hang.
 
     ## Arguments
     | Parameter            | Type        | Default     | Description |
@@ -247,6 +274,8 @@ class RobomimicEnv(gym.Env, EzPickle):
 
     ## Version History
     * v0: initial version (robosuite 1.5.1, BASIC composite controller, robomimic's low-dim keys).
+      Transport and Tool Hang were added later as v0 too (new ids; Lift, Can and Square are
+      unchanged).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
@@ -277,11 +306,13 @@ class RobomimicEnv(gym.Env, EzPickle):
         self.camera = camera
         self.terminate_on_success = terminate_on_success
 
-        dims = {OBJECT_KEY: self.task.object_dim, **dict(zip(ROBOT_KEYS, (3, 4, 2)))}
         self.observation_space = spaces.Dict(
-            {k: spaces.Box(-np.inf, np.inf, (dims[k],), np.float64) for k in OBS_KEYS}
+            {
+                k: spaces.Box(-np.inf, np.inf, (d,), np.float64)
+                for k, d in self.task.key_dims.items()
+            }
         )
-        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)
 
         self.robosuite_env = make_robosuite_env(
             **robosuite_kwargs(env_name, offscreen=render_mode is not None)
@@ -331,14 +362,15 @@ class RobomimicEnv(gym.Env, EzPickle):
         """Runs one 0.05 s control step (25 physics substeps).
 
         Args:
-            action: ``(7,)`` normalised OSC_POSE delta and gripper command (clipped to [-1, 1]).
+            action: ``(7,)`` normalised OSC_POSE delta and gripper command per arm (``(14,)``
+                for Transport, arm 0 first), clipped to [-1, 1].
 
         Returns:
             ``(observation, reward, terminated, truncated=False, info)``.
         """
         if self._needs_reset:
             raise ResetNeeded("RobomimicEnv.step called before reset() or after termination")
-        command = np.clip(finite_vector(action, ACTION_DIM, "action"), -1.0, 1.0)
+        command = np.clip(finite_vector(action, self.task.action_dim, "action"), -1.0, 1.0)
         raw, reward, _, _ = self.robosuite_env.step(command)
         info = self._info(raw)
         terminated = bool(info["is_success"]) and self.terminate_on_success
@@ -367,13 +399,14 @@ class RobomimicEnv(gym.Env, EzPickle):
     # --- observation / info -----------------------------------------------------------------
     def _observation(self, raw: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         obs = {OBJECT_KEY: np.array(raw[ROBOSUITE_OBJECT_KEY], dtype=np.float64)}
-        obs.update({k: np.array(raw[k], dtype=np.float64) for k in ROBOT_KEYS})
+        obs.update({k: np.array(raw[k], dtype=np.float64) for k in self.task.robot_keys})
         return obs
 
     def _info(self, raw: dict[str, np.ndarray]) -> dict[str, Any]:
+        eef = np.array([raw[k] for k in self.task.eef_keys], dtype=np.float64)
         return {
             "is_success": np.bool_(self.robosuite_env._check_success()),
-            "eef_pos": np.array(raw["robot0_eef_pos"], dtype=np.float64),
+            "eef_pos": eef.reshape(eef_shape(self.task)),
             "sim_state": self.robosuite_env.sim.get_state().flatten(),
         }
 

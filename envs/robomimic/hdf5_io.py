@@ -5,19 +5,21 @@ The public schema (robomimic v0.1 and the robosuite-1.5 datasets alike)::
     data/                      attrs: total (samples), env_args (JSON: env_name, type=1
                                       (robosuite), env_kwargs for robosuite.make, env_version)
     data/demo_<i>/             attrs: num_samples, model_file (the MJCF XML)
-        actions   (T, 7)       states (T, D): MuJoCo [time, qpos, qvel] before each action
+        actions   (T, 7|14)    states (T, D): MuJoCo [time, qpos, qvel] before each action
         rewards   (T,)         dones  (T,)
         obs/<key> (T, d)       next_obs/<key> (T, d)
     mask/train, mask/valid     demo names (bytes)
 
 Export writes the low-dim keys of the task's observation layout (``object``,
-``robot0_eef_pos``, ``robot0_eef_quat``, ``robot0_gripper_qpos``), the env's robosuite kwargs
+``robot0_eef_pos``, ``robot0_eef_quat``, ``robot0_gripper_qpos``, and Transport's
+``robot1_*`` keys), the env's robosuite kwargs
 as ``env_kwargs`` and, per demo, the model XML of the episode's reset, so robomimic's playback
 (``robosuite.make(env_name, **env_kwargs)``, reset to ``model_file`` and ``states[0]``, then
 the recorded actions) repeats the demo. Import reads those keys (other keys, e.g. images, are
 ignored; a missing one is an error naming it), ``actions``, ``states`` and ``rewards`` (success
 = sparse reward 1), takes ``next_obs`` if present (else the next row; the last row repeats) and
-writes a ``kp:`` dataset of the task named by ``env_name``.
+writes a ``kp:`` dataset of the task named by ``env_name``; its ``next.eef_pos`` are the
+``robot<i>_eef_pos`` of ``next_obs``, ``(T, 3)`` or Transport's ``(T, 2, 3)``.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ import h5py
 import numpy as np
 
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
-from kan_policy.envs.robomimic.task import TASKS, RobomimicTask
+from kan_policy.envs.robomimic.task import TASKS, RobomimicTask, eef_shape
 from kan_policy.envs.task_registry import TaskSpec, get_task
 
 SOURCE = "robomimic"  # the imported datasets' source name ("<task>_robomimic")
@@ -241,8 +243,9 @@ def _read_demo(demo: h5py.Group, spec: TaskSpec, task: RobomimicTask, where: str
         next_obs = obs[np.minimum(np.arange(1, n + 1), n - 1)]
     success = rewards >= 1.0
     last = np.arange(n) == n - 1
-    eef = [f.name for f in spec.observation].index("robot0_eef_pos")
-    offset = sum(f.dim for f in spec.observation[:eef])
+    names = [f.name for f in spec.observation]
+    offsets = np.cumsum([0, *(f.dim for f in spec.observation)])
+    eef = [offsets[names.index(key)] for key in task.eef_keys]
     return {
         "observation": obs,
         "action": actions,
@@ -252,7 +255,9 @@ def _read_demo(demo: h5py.Group, spec: TaskSpec, task: RobomimicTask, where: str
         "next.terminated": (last & success)[:, None],
         "next.truncated": (last & ~success)[:, None],
         "next.is_success": success,
-        "next.eef_pos": next_obs[:, offset : offset + 3],
+        "next.eef_pos": np.stack([next_obs[:, i : i + 3] for i in eef], 1).reshape(
+            n, *eef_shape(task)
+        ),
     }
 
 

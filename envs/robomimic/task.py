@@ -2,9 +2,10 @@
 
 The env (`kan_policy.envs.robomimic.env`), the experts and the HDF5 files read these
 constants; the rest of the code reads the :class:`~kan_policy.envs.task_registry.TaskSpec`
-entries. Facts measured on robosuite 1.5.1 with the Panda arm (``shared/docs/environments.md``
-§2.2): observation keys and sizes, and the size of the flattened MuJoCo state
-``[time, qpos, qvel]`` of each task's model.
+entries. Facts measured on robosuite 1.5.1 with Panda arms (``shared/docs/environments.md``
+§2.2; ``tests/test_robomimic_env.py`` checks them against a freshly made env): observation
+keys and sizes, and the size of the flattened MuJoCo state ``[time, qpos, qvel]`` of each
+task's model. Transport has two arms (``robot0``, ``robot1``); the others have one.
 """
 
 from __future__ import annotations
@@ -27,13 +28,35 @@ from kan_policy.envs.task_registry import (
 ROBOT = "Panda"
 CONTROL_FREQ = 20  # Hz: robomimic's datasets and Diffusion Policy's evaluation
 MAX_EPISODE_STEPS = 400  # Diffusion Policy's max_steps for Lift, Can and Square
+LONG_MAX_EPISODE_STEPS = 700  # Diffusion Policy's max_steps for Transport and Tool Hang
 #: Test reset seeds 100000..100049 (Diffusion Policy's robomimic test seeds start at 100000).
 TEST_START_SEED, TEST_EPISODES = 100000, 50
-#: robomimic's low-dim observation keys in Diffusion Policy's order (``obs_keys``).
+#: robomimic's low-dim observation keys in Diffusion Policy's order (``obs_keys``): ``object``,
+#: then these per-arm entries (size, unit) of ``robot0``, then of ``robot1`` (Transport).
 OBJECT_KEY = "object"
-ROBOT_KEYS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+ARM_KEYS = {
+    "eef_pos": (3, "m"),
+    "eef_quat": (4, "quaternion (x, y, z, w)"),
+    "gripper_qpos": (2, "m"),
+}
+#: The per-arm action entries (name, size, unit): OSC_POSE delta and gripper command; a
+#: two-arm action is arm 0's, then arm 1's (robosuite's order).
+ARM_ACTION = (
+    ("eef_delta_pos", 3, "normalised (1 = 0.05 m)"),
+    ("eef_delta_rot", 3, "normalised (1 = 0.5 rad)"),
+    ("gripper", 1, "normalised (+1 closes)"),
+)
+ACTION_DIM = sum(dim for _, dim, _ in ARM_ACTION)  # per arm
+
+
+def robot_keys(arm: int) -> tuple[str, ...]:
+    """The robomimic low-dim keys of arm ``arm`` (``robot<arm>_eef_pos``, ...), in order."""
+    return tuple(f"robot{arm}_{key}" for key in ARM_KEYS)
+
+
+#: The keys of a one-arm task (Lift, Can, Square, Tool Hang).
+ROBOT_KEYS = robot_keys(0)
 OBS_KEYS = (OBJECT_KEY, *ROBOT_KEYS)
-ACTION_DIM = 7  # OSC_POSE delta: dx dy dz [m], axis-angle [rad], gripper
 
 
 @dataclass(frozen=True)
@@ -47,6 +70,10 @@ class RobomimicTask:
         dataset_name: Base name of its datasets.
         object_dim: Size of robomimic's ``object`` observation (robosuite ``object-state``).
         sim_state_dim: Size of the flattened MuJoCo state ``[time, qpos, qvel]``.
+        max_episode_steps: Episode cap (Diffusion Policy's ``max_steps``).
+        arms: Number of Panda arms (robosuite's ``robots``).
+        env_configuration: robosuite's ``env_configuration`` of a two-arm env (``None``: the
+            one-arm default).
     """
 
     env_id: str
@@ -54,11 +81,40 @@ class RobomimicTask:
     dataset_name: str
     object_dim: int
     sim_state_dim: int
+    max_episode_steps: int = MAX_EPISODE_STEPS
+    arms: int = 1
+    env_configuration: str | None = None
+
+    @property
+    def robot_keys(self) -> tuple[str, ...]:
+        """The per-arm observation keys, arm 0 first."""
+        return tuple(k for arm in range(self.arms) for k in robot_keys(arm))
+
+    @property
+    def eef_keys(self) -> tuple[str, ...]:
+        """Each arm's end-effector position key (``robot<i>_eef_pos``), arm 0 first."""
+        return tuple(f"robot{arm}_eef_pos" for arm in range(self.arms))
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The observation keys in Diffusion Policy's order: ``object``, then each arm's."""
+        return (OBJECT_KEY, *self.robot_keys)
+
+    @property
+    def key_dims(self) -> dict[str, int]:
+        """Observation key -> size."""
+        arm_dims = [dim for dim, _ in ARM_KEYS.values()] * self.arms
+        return {OBJECT_KEY: self.object_dim, **dict(zip(self.robot_keys, arm_dims, strict=True))}
 
     @property
     def obs_dim(self) -> int:
         """Size of the flat observation (DP's ``obs_dim``)."""
-        return self.object_dim + 3 + 4 + 2
+        return sum(self.key_dims.values())
+
+    @property
+    def action_dim(self) -> int:
+        """Size of the action: one OSC_POSE delta and gripper command per arm, arm 0 first."""
+        return ACTION_DIM * self.arms
 
 
 LIFT = RobomimicTask("KP/Lift-v0", "Lift", "lift", object_dim=10, sim_state_dim=32)
@@ -66,8 +122,28 @@ CAN = RobomimicTask("KP/Can-v0", "PickPlaceCan", "can", object_dim=14, sim_state
 SQUARE = RobomimicTask(
     "KP/Square-v0", "NutAssemblySquare", "square", object_dim=14, sim_state_dim=45
 )
+TRANSPORT = RobomimicTask(
+    "KP/Transport-v0",
+    "TwoArmTransport",
+    "transport",
+    object_dim=41,
+    sim_state_dim=115,
+    max_episode_steps=LONG_MAX_EPISODE_STEPS,
+    arms=2,
+    # robosuite 1.5's name of robomimic's "single-arm-opposed": the arms face each other
+    # across the table, one on each side (-y: robot0, +y: robot1).
+    env_configuration="opposed",
+)
+TOOL_HANG = RobomimicTask(
+    "KP/ToolHang-v0",
+    "ToolHang",
+    "tool_hang",
+    object_dim=44,
+    sim_state_dim=58,
+    max_episode_steps=LONG_MAX_EPISODE_STEPS,
+)
 #: robosuite env name -> task.
-TASKS: dict[str, RobomimicTask] = {t.env_name: t for t in (LIFT, CAN, SQUARE)}
+TASKS: dict[str, RobomimicTask] = {t.env_name: t for t in (LIFT, CAN, SQUARE, TRANSPORT, TOOL_HANG)}
 
 
 def robomimic_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
@@ -81,7 +157,16 @@ def robomimic_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
 TRAINING_DEFAULTS = {"policy.n_action_steps": 8, "data.episodes": 200}
 
 
+def eef_shape(task: RobomimicTask) -> tuple[int, ...]:
+    """Shape of ``info["eef_pos"]``: ``(3,)`` for one arm, ``(arms, 3)`` (arm 0 first) else."""
+    return (3,) if task.arms == 1 else (task.arms, 3)
+
+
 def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
+    arm_units = [unit for _, unit in ARM_KEYS.values()] * task.arms
+    units = {OBJECT_KEY: "m, quaternion", **dict(zip(task.robot_keys, arm_units, strict=True))}
+    # One arm keeps the unprefixed names; two arms' entries are named robot<i>_<entry>.
+    prefixes = [""] if task.arms == 1 else [f"robot{arm}_" for arm in range(task.arms)]
     return TaskSpec(
         env_id=task.env_id,
         entry_point="kan_policy.envs.robomimic.env:RobomimicEnv",
@@ -89,23 +174,18 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
         family="robomimic",
         dataset_name=task.dataset_name,
         control_dt=1.0 / CONTROL_FREQ,
-        max_episode_steps=MAX_EPISODE_STEPS,
+        max_episode_steps=task.max_episode_steps,
         test_start_seed=TEST_START_SEED,
         test_episodes=TEST_EPISODES,
-        observation=(
-            LayoutField(OBJECT_KEY, task.object_dim, "m, quaternion"),
-            LayoutField("robot0_eef_pos", 3, "m"),
-            LayoutField("robot0_eef_quat", 4, "quaternion (x, y, z, w)"),
-            LayoutField("robot0_gripper_qpos", 2, "m"),
-        ),
-        action=(
-            LayoutField("eef_delta_pos", 3, "normalised (1 = 0.05 m)"),
-            LayoutField("eef_delta_rot", 3, "normalised (1 = 0.5 rad)"),
-            LayoutField("gripper", 1, "normalised (+1 closes)"),
+        observation=tuple(LayoutField(k, d, units[k]) for k, d in task.key_dims.items()),
+        action=tuple(
+            LayoutField(prefix + name, dim, unit)
+            for prefix in prefixes
+            for name, dim, unit in ARM_ACTION
         ),
         info_fields=(
             InfoField("is_success", (), "bool"),
-            InfoField("eef_pos", (3,), "float64", "m"),
+            InfoField("eef_pos", eef_shape(task), "float64", "m"),
             InfoField("sim_state", (task.sim_state_dim,), "float64", "s, qpos, qvel"),
         ),
         state_keys=("sim_state",),
@@ -132,3 +212,6 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
 LIFT_TASK = register_task(_spec(LIFT, "kan_policy.envs.robomimic.expert:LiftExpert"))
 CAN_TASK = register_task(_spec(CAN, "kan_policy.envs.robomimic.expert:CanExpert"))
 SQUARE_TASK = register_task(_spec(SQUARE, "kan_policy.envs.robomimic.expert:SquareExpert"))
+# No scripted experts yet: their demonstrations come from robomimic's HDF5 files.
+TRANSPORT_TASK = register_task(_spec(TRANSPORT, None))
+TOOL_HANG_TASK = register_task(_spec(TOOL_HANG, None))
