@@ -11,11 +11,18 @@ import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
+from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
 
 from kan_policy.envs import get_task, make_env
-from kan_policy.envs.robomimic.env import ROBOSUITE_OBJECT_KEY, RobomimicEnv
-from kan_policy.envs.robomimic.task import TASKS
+from kan_policy.envs.robomimic.env import (
+    ROBOSUITE_OBJECT_KEY,
+    RobomimicEnv,
+    absolute_action_bounds,
+    robosuite_kwargs,
+)
+from kan_policy.envs.robomimic.task import ABS_TASKS, ROBOT_REACH, TASKS
+from kan_policy.envs.robomimic.waypoints import continuous_rotvec
 from kan_policy.envs.task_registry import flatten_observation, resolve
 
 ENV_IDS = [t.env_id for t in TASKS.values()]
@@ -33,6 +40,8 @@ ONE_ARM_KEYS = ["robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"]
 #: DP's transport_lowdim obs_keys (robot0's keys, then robot1's).
 TWO_ARM_KEYS = [*ONE_ARM_KEYS, "robot1_eef_pos", "robot1_eef_quat", "robot1_gripper_qpos"]
 NEW_IDS = ["KP/Transport-v0", "KP/ToolHang-v0"]
+#: The absolute-action variants (one-arm tasks with an expert), the delta id of each.
+ABS_IDS = {t.env_id: TASKS[name].env_id for name, t in ABS_TASKS.items()}
 
 
 @pytest.fixture(scope="module")
@@ -173,7 +182,7 @@ def test_the_spaces_match_the_layouts_and_the_measured_sizes(env_id):
 
 
 def test_action_table_matches_the_space_and_layout():
-    rows = _rows(_section("## Action Space", "## Observation Space"))
+    rows = _rows(_section("## Action Space", '`action_mode="absolute"`:'))
     sizes = []
     for row in rows:
         first, _, last = row[0].partition("-")
@@ -182,6 +191,64 @@ def test_action_table_matches_the_space_and_layout():
     layout = get_task("KP/Lift-v0").action
     assert sizes == [f.dim for f in layout] and sum(sizes) == 7
     assert "`Box(-1.0, 1.0, (7,), float32)`" in RobomimicEnv.__doc__
+
+
+def _abs_tables() -> tuple[list[list[str]], list[list[str]]]:
+    section = _section('`action_mode="absolute"`:', "## Observation Space")
+    entries, boxes = section.split("| Task")
+    return _rows(entries), _rows("| Task" + boxes)
+
+
+def test_absolute_action_tables_match_the_layout_and_the_bounds():
+    entries, boxes = _abs_tables()
+    sizes = []
+    for row in entries:
+        first, _, last = row[0].partition("-")
+        sizes.append(int(last or first) - int(first) + 1)
+    layout = get_task("KP/LiftAbs-v0").action
+    assert sizes == [f.dim for f in layout] and sum(sizes) == 7
+    assert [r[-1].split(" ")[0] for r in entries] == ["m", "rad", "+1"]
+    assert [f.unit.split(" ")[0] for f in layout] == ["m", "rad", "normalised"]
+    assert (entries[1][2], entries[1][3]) == ("-2 pi", "2 pi")
+    assert f"`R` = {ROBOT_REACH} m" in RobomimicEnv.__doc__
+    # each row's box is its formula of b and t (the sim's values: the next test)
+    assert [r[0] for r in boxes] == ["Lift", "Can", "Square"]
+    for row in boxes:
+        b = np.array([float(v) for v in row[1].strip("()").split(",")])
+        t = float(row[2])
+        (x0, x1), (y0, y1), (z0, z1) = ([float(v) for v in c.split(",")] for c in row[3:6])
+        expected = [b[0], b[0] + ROBOT_REACH, b[1] - ROBOT_REACH, b[1] + ROBOT_REACH, t]
+        np.testing.assert_allclose([x0, x1, y0, y1, z0, z1], [*expected, b[2] + ROBOT_REACH])
+
+
+@pytest.mark.parametrize(
+    "env_id",
+    [
+        "KP/LiftAbs-v0",
+        *(pytest.param(e, marks=pytest.mark.slow) for e in ["KP/CanAbs-v0", "KP/SquareAbs-v0"]),
+    ],
+)
+def test_absolute_action_space_is_the_documented_box(env_id, request):
+    _, boxes = _abs_tables()
+    word = env_id.removeprefix("KP/").removesuffix("Abs-v0")
+    (row,) = [r for r in boxes if r[0] == word]
+    own = env_id != "KP/LiftAbs-v0"  # Lift: the module's env
+    env = gym.make(env_id, disable_env_checker=True) if own else request.getfixturevalue("lift_abs")
+    try:
+        rs = env.unwrapped.robosuite_env
+        b = [float(v) for v in row[1].strip("()").split(",")]
+        np.testing.assert_allclose(rs.robots[0].base_pos, b)
+        assert float(rs.model.mujoco_arena.table_top_abs[2]) == pytest.approx(float(row[2]))
+        low, high = absolute_action_bounds(rs)
+        space = env.action_space
+        assert space == gym.spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        boxed = [[float(v) for v in c.split(",")] for c in row[3:6]]
+        np.testing.assert_allclose(np.stack([low[:3], high[:3]], 1), boxed, atol=1e-3)
+        np.testing.assert_allclose(high[3:], [2 * np.pi] * 3 + [1.0])
+        np.testing.assert_allclose(low[3:], [-2 * np.pi] * 3 + [-1.0])
+    finally:
+        if own:
+            env.close()
 
 
 def test_arguments_table_matches_the_signature():
@@ -266,6 +333,10 @@ def test_bad_constructor_arguments_are_refused():
         RobomimicEnv(env_name="Stack")
     with pytest.raises(ValueError, match="render_mode"):
         RobomimicEnv(render_mode="human")
+    with pytest.raises(ValueError, match=r"action_mode must be one of \['delta', 'absolute'\]"):
+        RobomimicEnv(action_mode="relative")
+    with pytest.raises(ValueError, match=r"NutAssemblySquare.*with action_mode='absolute'"):
+        RobomimicEnv(env_name="ToolHang", action_mode="absolute")
 
 
 def test_transport_takes_arm_0s_action_then_arm_1s():
@@ -335,6 +406,9 @@ def test_rgb_array_render_shows_the_scene(env_id):
         "KP/Lift-v0",
         pytest.param("KP/Can-v0", marks=pytest.mark.slow),  # Can: ~15 s
         pytest.param("KP/Square-v0", marks=pytest.mark.slow),  # Square: ~5 s
+        "KP/LiftAbs-v0",
+        pytest.param("KP/CanAbs-v0", marks=pytest.mark.slow),
+        pytest.param("KP/SquareAbs-v0", marks=pytest.mark.slow),
     ],
 )
 def test_expert_solves_one_episode_and_is_deterministic(env_id):
@@ -353,9 +427,42 @@ def test_expert_solves_one_episode_and_is_deterministic(env_id):
             runs.append(np.stack(actions))
         assert terminated and info["is_success"]
         np.testing.assert_array_equal(runs[0], runs[1])
-        assert np.abs(runs[0]).max() <= 1.0
+        assert all(a in env.action_space for a in runs[0])
+        if env_id in ABS_IDS:
+            # target poses, continuous: no axis-angle jump between steps
+            assert np.abs(np.diff(runs[0][:, 3:6], axis=0)).max() < 0.5
+        else:
+            assert np.abs(runs[0]).max() <= 1.0
     finally:
         env.close()
+
+
+@pytest.mark.slow  # two Square episodes: ~10 s
+def test_absolute_expert_moves_the_arm_as_the_delta_expert():
+    # The absolute action is the goal pose of the delta action: the same episode in both modes.
+    paths = []
+    for env_id in ("KP/Square-v0", "KP/SquareAbs-v0"):
+        env = gym.make(env_id)
+        try:
+            obs, info = env.reset(seed=3)
+            policy = resolve(get_task(env_id).demos.expert)(3)
+            policy.reset(env)
+            positions, terminated, truncated = [info["eef_pos"]], False, False
+            while not (terminated or truncated):
+                obs, _, terminated, truncated, info = env.step(policy.act(obs, env))
+                positions.append(info["eef_pos"])
+            paths.append(np.stack(positions))
+        finally:
+            env.close()
+    # float32 rounding of the poses (~1e-7 m) may end a tolerance wait a step apart: compare
+    # each position with the other path's within 2 steps (seed 3: at most 5.9 mm, while lowering)
+    delta_path, abs_path = paths
+    assert abs(len(delta_path) - len(abs_path)) <= 3
+    gaps = [
+        np.linalg.norm(abs_path[max(i - 2, 0) : i + 3] - p, axis=-1).min()
+        for i, p in enumerate(delta_path[: len(abs_path)])
+    ]
+    assert max(gaps) < 1e-2
 
 
 def test_square_expert_grasps_the_handle_and_puts_the_nut_on_the_peg():
@@ -391,3 +498,93 @@ def test_square_expert_grasps_the_handle_and_puts_the_nut_on_the_peg():
         assert peak > data.body_xpos[peg][2] + rs.sim.model.geom_size[peg_geom][2]
     finally:
         env.close()
+
+
+# --- absolute actions -----------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def lift_abs():
+    env = gym.make("KP/LiftAbs-v0")
+    yield env
+    env.close()
+
+
+def _grip_site_pose(env):
+    rs = env.unwrapped.robosuite_env
+    site = rs.robots[0].eef_site_id["right"]
+    data = rs.sim.data
+    return np.array(data.site_xpos[site]), Rotation.from_matrix(data.site_xmat[site].reshape(3, 3))
+
+
+@pytest.mark.parametrize(("abs_id", "delta_id"), list(ABS_IDS.items()))
+def test_absolute_entries_share_the_tasks_layout_and_name_their_own_data(abs_id, delta_id):
+    task, delta = get_task(abs_id), get_task(delta_id)
+    assert abs_id == delta_id.replace("-v0", "Abs-v0")
+    assert task.dataset_name == f"{delta.dataset_name}_abs"
+    assert task.observation == delta.observation and task.info_fields == delta.info_fields
+    assert task.max_episode_steps == delta.max_episode_steps
+    assert task.kwargs == {**delta.kwargs, "action_mode": "absolute"}
+    assert delta.kwargs["action_mode"] == "delta"
+    assert task.demos.expert == delta.demos.expert
+    assert [f.name for f in task.action] == ["eef_target_pos", "eef_target_rot", "gripper"]
+    assert task.action[-1] == delta.action[-1] and task.action_dim == 7
+
+
+def test_absolute_input_is_robosuites_world_frame_absolute_osc():
+    arm = robosuite_kwargs("Lift", action_mode="absolute")["controller_configs"]["body_parts"]
+    assert (arm["right"]["input_type"], arm["right"]["input_ref_frame"]) == ("absolute", "world")
+    delta = robosuite_kwargs("Lift")["controller_configs"]["body_parts"]["right"]
+    assert (delta["input_type"], delta["input_ref_frame"]) == ("delta", "base")
+
+
+def test_the_current_pose_as_action_holds_the_arm_and_a_target_is_reached_in_world(lift_abs):
+    obs, _ = lift_abs.reset(seed=0)
+    position, rotation = _grip_site_pose(lift_abs)
+    np.testing.assert_array_equal(position, obs["robot0_eef_pos"])
+    hold = np.concatenate([position, rotation.as_rotvec(), [-1.0]])
+    for _ in range(10):
+        obs, *_ = lift_abs.step(hold)
+    now, turned = _grip_site_pose(lift_abs)
+    # measured: < 1 um and < 1e-4 deg over 10 steps (robosuite 1.5.1, MuJoCo 3.3)
+    assert np.linalg.norm(now - position) < 5e-4
+    assert np.degrees((turned * rotation.inv()).magnitude()) < 0.1
+    # A world-frame target 5 cm off, turned 0.3 rad about world z, written as the other of its
+    # two axis-angle vectors: reached within 1.5 mm / 0.15 deg in 30 steps (a base-frame reading
+    # would aim ~1 m away).
+    target = position + np.array([0.05, -0.04, -0.03])
+    goal = Rotation.from_euler("z", 0.3) * rotation
+    rotvec = goal.as_rotvec()
+    other = rotvec * (1.0 - 2.0 * np.pi / np.linalg.norm(rotvec))
+    for _ in range(30):
+        obs, *_ = lift_abs.step(np.concatenate([target, other, [-1.0]]))
+    now, turned = _grip_site_pose(lift_abs)
+    assert np.linalg.norm(now - target) < 3e-3
+    assert np.degrees((turned * goal.inv()).magnitude()) < 0.5
+
+
+@pytest.mark.parametrize(
+    ("action", "message"),
+    [(np.zeros(6), r"shape \(7,\)"), (np.full(7, np.nan), "finite"), ("left", "numeric")],
+)
+def test_bad_absolute_actions_are_refused(lift_abs, action, message):
+    lift_abs.reset(seed=0)
+    bad = np.array([0.0, 0.0, 1.0, 0.0, np.inf, 0.0, 1.0]) if message == "finite" else action
+    for value in (action, bad):
+        with pytest.raises(ValueError, match=message):
+            lift_abs.step(value)
+
+
+def test_absolute_actions_are_clipped_to_the_box(lift_abs):
+    huge = np.array([1e308, -1e308, -5.0, 70.0, -1e9, 9.0, 3.0])
+    space = lift_abs.action_space
+    clipped = _rollout(lift_abs, [huge] * 3, seed=2)
+    boxed = _rollout(lift_abs, [np.clip(huge, space.low, space.high)] * 3, seed=2)
+    np.testing.assert_array_equal(clipped[0], boxed[0])
+
+
+def test_continuous_rotvec_picks_the_vector_nearest_the_previous():
+    down = Rotation.from_rotvec([np.pi - 0.01, 0.0, 0.0])
+    past = Rotation.from_rotvec([-(np.pi - 0.02), 0.0, 0.0])  # angle pi - 0.02 about -x
+    np.testing.assert_allclose(continuous_rotvec(down, None), down.as_rotvec())
+    chosen = continuous_rotvec(down, past.as_rotvec())
+    np.testing.assert_allclose(chosen, [-(np.pi + 0.01), 0.0, 0.0])
+    assert (Rotation.from_rotvec(chosen) * down.inv()).magnitude() < 1e-9

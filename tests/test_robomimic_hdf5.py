@@ -14,7 +14,11 @@ from kan_policy.envs import get_task
 from kan_policy.envs.dataset_catalog import dataset_name
 from kan_policy.envs.demo_dataset import read_dataset
 from kan_policy.envs.robomimic.env import make_robosuite_env, restore_state
-from kan_policy.envs.robomimic.hdf5_io import export_robomimic_hdf5, import_robomimic_hdf5
+from kan_policy.envs.robomimic.hdf5_io import (
+    action_mode_of,
+    export_robomimic_hdf5,
+    import_robomimic_hdf5,
+)
 
 LIFT = get_task("KP/Lift-v0")
 TRANSPORT = get_task("KP/Transport-v0")
@@ -297,4 +301,73 @@ def replay_in_raw_robosuite(path) -> list[bool]:
 
 def test_an_exported_demo_replays_to_success_in_raw_robosuite(lift_demos, tmp_path):
     out = export_robomimic_hdf5(lift_demos, tmp_path / "lift.hdf5")
+    assert replay_in_raw_robosuite(out) == [True]
+
+
+# --- absolute actions -----------------------------------------------------------------------------
+def _absolute(env_args):
+    """``env_args`` with robosuite 1.5's absolute-input arm config."""
+    kwargs = env_args["env_kwargs"]
+    right = {"type": "OSC_POSE", "input_type": "absolute", "input_ref_frame": "world"}
+    config = {**kwargs["controller_configs"], "body_parts": {"right": right}}
+    return {**env_args, "env_kwargs": {**kwargs, "controller_configs": config}}
+
+
+# Diffusion Policy's low_dim_abs.hdf5 (robosuite 1.4 era): control_delta false.
+DP_ABS_ENV_ARGS = {
+    **V01_ENV_ARGS,
+    "env_kwargs": {
+        **V01_ENV_ARGS["env_kwargs"],
+        "controller_configs": {"type": "OSC_POSE", "input_max": 1, "control_delta": False},
+    },
+}
+
+
+@pytest.mark.parametrize(
+    "env_args",
+    [DP_ABS_ENV_ARGS, _absolute(V15_ENV_ARGS)],
+    ids=["dp-robosuite-1.4", "robosuite-1.5"],
+)
+def test_absolute_files_import_as_the_absolute_task(tmp_path, env_args):
+    assert action_mode_of(env_args["env_kwargs"]) == "absolute"
+    path = _write_file(tmp_path / "lift_abs.hdf5", env_args)
+    dest = import_robomimic_hdf5(path, root=tmp_path / "data")
+    assert dest.name == dataset_name("KP/LiftAbs-v0", "robomimic") == "lift_abs_robomimic"
+    _, metadata = read_dataset(dest)
+    assert metadata["env_id"] == "KP/LiftAbs-v0"
+    with pytest.raises(ValueError, match="not KP/Lift-v0"):
+        import_robomimic_hdf5(path, env_id="KP/Lift-v0", root=tmp_path / "other")
+
+
+def test_absolute_files_of_a_task_without_an_absolute_variant_are_refused(tmp_path):
+    path = _write_file(tmp_path / "t.hdf5", _absolute(TRANSPORT_ENV_ARGS), task=TRANSPORT)
+    with pytest.raises(ValueError, match="absolute actions of 'TwoArmTransport': no such task"):
+        import_robomimic_hdf5(path, root=tmp_path / "data")
+    assert action_mode_of(V15_ENV_ARGS["env_kwargs"]) == "delta"
+    assert action_mode_of(V01_ENV_ARGS["env_kwargs"]) == "delta"
+
+
+def test_an_exported_absolute_demo_rebuilds_an_absolute_env_and_replays_to_success(tmp_path):
+    root = tmp_path / "data"
+    argv = ["collect", "--env", "KP/LiftAbs-v0", "--episodes", "1", "--workers", "1"]
+    assert cli.main([*argv, "--out", str(root)]) == 0
+    demos = root / dataset_name("KP/LiftAbs-v0")
+    assert demos.name == "lift_abs_expert"
+    out = export_robomimic_hdf5(demos, tmp_path / "lift_abs.hdf5")
+    with h5py.File(out) as file:
+        kwargs = json.loads(file["data"].attrs["env_args"])["env_kwargs"]
+        arm = kwargs["controller_configs"]["body_parts"]["right"]
+        assert (arm["type"], arm["input_type"], arm["input_ref_frame"]) == (
+            "OSC_POSE",
+            "absolute",
+            "world",
+        )
+        actions = file["data/demo_0/actions"][()]
+        # target positions (m), not normalised deltas: at the table, ~1 m up
+        assert actions.shape[-1] == 7 and actions[:, 2].min() > 0.8
+    assert action_mode_of(kwargs) == "absolute"
+    rows, metadata = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "back"))
+    assert metadata["env_id"] == "KP/LiftAbs-v0"
+    original, _ = read_dataset(demos)
+    np.testing.assert_array_equal(rows["action"].numpy(), original["action"].numpy())
     assert replay_in_raw_robosuite(out) == [True]

@@ -16,10 +16,14 @@ from gymnasium.utils import EzPickle
 
 from kan_policy.envs.array_checks import finite_vector
 from kan_policy.envs.robomimic.task import (
+    ABSOLUTE,
+    ACTION_MODES,
     CONTROL_FREQ,
+    DELTA,
     OBJECT_KEY,
     ROBOT,
-    TASKS,
+    ROBOT_REACH,
+    TASKS_BY_MODE,
     RobomimicTask,
     eef_shape,
 )
@@ -27,6 +31,10 @@ from kan_policy.envs.seeding import check_seed_range
 
 #: robosuite's observation key holding robomimic's ``object`` entry.
 ROBOSUITE_OBJECT_KEY = "object-state"
+#: The box of a normalised action entry (OSC delta, gripper): robosuite's ``input_min/max``.
+NORMALISED_LOW, NORMALISED_HIGH = -1.0, 1.0
+#: rad: the bound of each axis-angle entry of an absolute action (see `absolute_action_bounds`).
+ROTVEC_BOUND = 2.0 * np.pi
 _ROBOSUITE_LOGGER = "robosuite_logs"
 # Printed by `import robosuite`: optional packages this suite does not use, and the optional
 # private macro file (shared/docs/environments.md §5: harmless).
@@ -39,23 +47,32 @@ _IMPORT_NOTICES = (
 )
 
 
-def robosuite_kwargs(env_name: str, *, offscreen: bool = False) -> dict[str, Any]:
+def robosuite_kwargs(
+    env_name: str, *, offscreen: bool = False, action_mode: str = DELTA
+) -> dict[str, Any]:
     """The ``robosuite.make`` keyword arguments of a task (robomimic's ``env_kwargs``).
 
     A Panda per arm (Transport: two, ``env_configuration="opposed"``), the BASIC composite
-    controller (OSC_POSE, delta input, GRIP gripper), 20 Hz, sparse reward, object
-    observations, no camera observations, ``hard_reset=False`` and ``ignore_done=True`` (the
-    wrapper ends episodes).
+    controller (OSC_POSE, GRIP gripper), 20 Hz, sparse reward, object observations, no camera
+    observations, ``hard_reset=False`` and ``ignore_done=True`` (the wrapper ends episodes).
+    The OSC takes BASIC's delta input in the arm's base frame, or with ``action_mode="absolute"``
+    absolute target poses in the world frame (``input_type="absolute"``,
+    ``input_ref_frame="world"``: robomimic's robosuite-1.4 ``abs`` datasets' frame).
 
     Args:
-        env_name: A robosuite env name of :data:`~kan_policy.envs.robomimic.task.TASKS`.
+        env_name: A robosuite env name of :data:`~kan_policy.envs.robomimic.task.TASKS`
+            (``"absolute"``: of :data:`~kan_policy.envs.robomimic.task.ABS_TASKS`).
         offscreen: Create the offscreen renderer (for ``render()``).
+        action_mode: ``"delta"`` or ``"absolute"``.
     """
-    task = _task(env_name)
+    task = _task(env_name, action_mode)
     controller = import_robosuite().load_composite_controller_config(controller="BASIC")
     # The arm's parts only (robosuite warns about each configured part a robot lacks); robosuite
     # gives each robot of a two-arm env a copy of this config.
     controller["body_parts"] = {"right": controller["body_parts"]["right"]}
+    if action_mode == ABSOLUTE:
+        # robosuite 1.5's OSC ignores input_min/max and output_min/max for absolute input.
+        controller["body_parts"]["right"].update(input_type=ABSOLUTE, input_ref_frame="world")
     configuration = {}
     if task.env_configuration is not None:
         configuration["env_configuration"] = task.env_configuration
@@ -91,6 +108,27 @@ def import_robosuite() -> Any:
 
     logger.setLevel(logging.WARNING)  # robosuite sets INFO: a line per controller loaded
     return robosuite
+
+
+def absolute_action_bounds(robosuite_env: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` (7,) of a one-arm absolute action, from the robot and the table.
+
+    The target position lies in the box ahead of the arm's base ``b`` reaching as far as the
+    Panda does (``R`` = :data:`~kan_policy.envs.robomimic.task.ROBOT_REACH`) and not below the
+    table top ``t``: ``x in [b_x, b_x + R]``, ``y in [b_y - R, b_y + R]``,
+    ``z in [t, b_z + R]``; each axis-angle entry in ``[-2 pi, 2 pi]`` (every rotation has an
+    axis-angle vector of norm at most pi, and one continuous with a nearby rotation's of norm at
+    most 2 pi: :func:`~kan_policy.envs.robomimic.waypoints.continuous_rotvec`); the gripper
+    command in ``[-1, 1]``.
+    """
+    (robot,) = robosuite_env.robots
+    base = np.asarray(robot.base_pos, dtype=np.float64)
+    table_z = float(robosuite_env.model.mujoco_arena.table_top_abs[2])
+    turn = ROTVEC_BOUND
+    low = [base[0], base[1] - ROBOT_REACH, table_z, -turn, -turn, -turn, NORMALISED_LOW]
+    high = [base[0] + ROBOT_REACH, base[1] + ROBOT_REACH, base[2] + ROBOT_REACH]
+    high += [turn, turn, turn, NORMALISED_HIGH]
+    return np.array(low), np.array(high)
 
 
 class _DropNotices(logging.Filter):
@@ -180,19 +218,49 @@ class RobomimicEnv(gym.Env, EzPickle):
     damping, input relative to the current end-effector pose, in that arm's base frame) and
     the GRIP gripper controller. A one-arm base frame is parallel to the world
     frame; Transport's are turned about z so that each arm's +x points across the table
-    (arm 0: world +y, arm 1: world -y). No camera observations are computed; the offscreen
-    renderer exists only with `render_mode="rgb_array"`.
+    (arm 0: world +y, arm 1: world -y). With `action_mode="absolute"` (`KP/LiftAbs-v0`,
+    `KP/CanAbs-v0`, `KP/SquareAbs-v0`: the one-arm tasks with a scripted expert, datasets
+    `lift_abs`, `can_abs`, `square_abs`) the OSC takes absolute target poses of the grip site
+    in the world frame instead (robosuite's `input_type="absolute"`,
+    `input_ref_frame="world"`), as robomimic's and Diffusion Policy's `abs` datasets (recorded
+    on robosuite 1.4, whose absolute OSC input is in the world frame). No camera observations
+    are computed; the offscreen renderer exists only with `render_mode="rgb_array"`.
 
     ## Action Space
-    `Box(-1.0, 1.0, (7,), float32)`; Transport `Box(-1.0, 1.0, (14,), float32)`: the seven
-    entries below for arm 0, then for arm 1 (robosuite's order). Values outside the box are
-    clipped to it; NaN/inf or another shape raises `ValueError`.
+    `action_mode="delta"` (the default): `Box(-1.0, 1.0, (7,), float32)`; Transport
+    `Box(-1.0, 1.0, (14,), float32)`: the seven entries below for arm 0, then for arm 1
+    (robosuite's order). In either mode values outside the box are clipped to it; NaN/inf or
+    another shape raises `ValueError`.
 
     | Num | Action                                   | Min | Max | Type (Unit) |
     |-----|------------------------------------------|-----|-----|-------------|
     | 0-2 | end-effector position change x, y, z     | -1  | 1   | 1 = 0.05 m |
     | 3-5 | end-effector rotation change (axis-angle) | -1  | 1   | 1 = 0.5 rad |
     | 6   | gripper                                  | -1  | 1   | +1 closes, -1 opens |
+
+    `action_mode="absolute"`: `Box(low, high, (7,), float32)`, the grip site's target pose in
+    the world frame (the frame of `robot0_eef_pos`) and the gripper command. The position box
+    lies ahead of the arm's base `b` (robosuite's `robots[0].base_pos`) as far as the Panda
+    reaches (`R` = 0.855 m) and not below the table top `t` (the arena's `table_top_abs`);
+    orientation: the axis-angle vector `a u` (angle `a`, unit axis `u`) of the rotation from
+    the world frame to the grip site's frame, of any norm (`(a - 2 pi) u` is the same rotation:
+    the experts pick, of the two, the one continuous with their previous action, since a
+    gripper pointing down is turned by about pi, where scipy's `a u` flips sign).
+
+    | Num | Action                                   | Min      | Max      | Type (Unit) |
+    |-----|------------------------------------------|----------|----------|-------------|
+    | 0-2 | target position x, y, z                  | see below | see below | m (world frame) |
+    | 3-5 | target orientation (axis-angle)          | -2 pi    | 2 pi     | rad (world frame) |
+    | 6   | gripper                                  | -1       | 1        | +1 closes, -1 opens |
+
+    | Task   | b                     | t    | x             | y              | z            |
+    |--------|-----------------------|------|---------------|----------------|--------------|
+    | Lift   | (-0.56, 0.0, 0.912)   | 0.8  | -0.56, 0.295  | -0.855, 0.855  | 0.8, 1.767   |
+    | Can    | (-0.5, -0.1, 0.912)   | 0.8  | -0.5, 0.355   | -0.955, 0.755  | 0.8, 1.767   |
+    | Square | (-0.56, 0.0, 0.912)   | 0.82 | -0.56, 0.295  | -0.855, 0.855  | 0.82, 1.767  |
+
+    (x in [b_x, b_x + R], y in [b_y - R, b_y + R], z in [t, b_z + R], m.) An action equal to the
+    current pose (`robot0_eef_pos` and the grip site's orientation) holds the arm still.
 
     ## Observation Space
     `Dict` of robomimic's low-dim keys, each a float64 `Box(-inf, inf)`; the suite flattens it in
@@ -264,18 +332,22 @@ class RobomimicEnv(gym.Env, EzPickle):
     | render_size          | int         | 256         | side of the square rendered image (px) |
     | camera               | str         | "agentview" | camera that `render()` draws |
     | terminate_on_success | bool        | True        | end the episode at the first success |
+    | action_mode          | str         | "delta"     | "delta" or "absolute" (see Action Space) |
 
     `robosuite_env` is the wrapped robosuite env (privileged access for experts and replay).
 
     ```python
     import gymnasium as gym
     env = gym.make("kan_policy.envs:KP/Can-v0", render_mode="rgb_array")
+    abs_env = gym.make("kan_policy.envs:KP/CanAbs-v0")  # absolute target-pose actions
     ```
 
     ## Version History
     * v0: initial version (robosuite 1.5.1, BASIC composite controller, robomimic's low-dim keys).
       Transport and Tool Hang were added later as v0 too (new ids; Lift, Can and Square are
-      unchanged).
+      unchanged). The absolute-action ids `KP/LiftAbs-v0`, `KP/CanAbs-v0` and
+      `KP/SquareAbs-v0` (`action_mode="absolute"`) were added later as v0 too (new ids; the
+      delta ids are unchanged).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
@@ -287,9 +359,13 @@ class RobomimicEnv(gym.Env, EzPickle):
         render_size: int = 256,
         camera: str = "agentview",
         terminate_on_success: bool = True,
+        action_mode: str = DELTA,
     ) -> None:
-        EzPickle.__init__(self, env_name, render_mode, render_size, camera, terminate_on_success)
-        self.task: RobomimicTask = _task(env_name)
+        EzPickle.__init__(
+            self, env_name, render_mode, render_size, camera, terminate_on_success, action_mode
+        )
+        self.task: RobomimicTask = _task(env_name, action_mode)
+        self.action_mode = action_mode
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
@@ -312,15 +388,22 @@ class RobomimicEnv(gym.Env, EzPickle):
                 for k, d in self.task.key_dims.items()
             }
         )
-        self.action_space = spaces.Box(-1.0, 1.0, (self.task.action_dim,), np.float32)
-
         self.robosuite_env = make_robosuite_env(
-            **robosuite_kwargs(env_name, offscreen=render_mode is not None)
+            **robosuite_kwargs(env_name, offscreen=render_mode is not None, action_mode=action_mode)
         )
         if camera not in self.robosuite_env.sim.model.camera_names:
             names = list(self.robosuite_env.sim.model.camera_names)
             self.robosuite_env.close()
             raise ValueError(f"camera must be one of {names}, got {camera!r}")
+        if action_mode == ABSOLUTE:
+            low, high = absolute_action_bounds(self.robosuite_env)
+            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32))
+        else:
+            shape = (self.task.action_dim,)
+            self.action_space = spaces.Box(NORMALISED_LOW, NORMALISED_HIGH, shape, np.float32)
+        # the box the actions are clipped to, as float64 (robosuite's dtype)
+        self._low = self.action_space.low.astype(np.float64)
+        self._high = self.action_space.high.astype(np.float64)
         self._needs_reset = True
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -363,14 +446,16 @@ class RobomimicEnv(gym.Env, EzPickle):
 
         Args:
             action: ``(7,)`` normalised OSC_POSE delta and gripper command per arm (``(14,)``
-                for Transport, arm 0 first), clipped to [-1, 1].
+                for Transport, arm 0 first), clipped to [-1, 1]; with ``action_mode="absolute"``
+                the target pose and gripper command, clipped to `action_space`.
 
         Returns:
             ``(observation, reward, terminated, truncated=False, info)``.
         """
         if self._needs_reset:
             raise ResetNeeded("RobomimicEnv.step called before reset() or after termination")
-        command = np.clip(finite_vector(action, self.task.action_dim, "action"), -1.0, 1.0)
+        action = finite_vector(action, self.task.action_dim, "action")
+        command = np.clip(action, self._low, self._high)
         raw, reward, _, _ = self.robosuite_env.step(command)
         info = self._info(raw)
         terminated = bool(info["is_success"]) and self.terminate_on_success
@@ -411,7 +496,13 @@ class RobomimicEnv(gym.Env, EzPickle):
         }
 
 
-def _task(env_name: str) -> RobomimicTask:
-    if env_name not in TASKS:
-        raise ValueError(f"env_name must be one of {sorted(TASKS)}, got {env_name!r}")
-    return TASKS[env_name]
+def _task(env_name: str, action_mode: str = DELTA) -> RobomimicTask:
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
+    tasks = TASKS_BY_MODE[action_mode]
+    if env_name not in tasks:
+        raise ValueError(
+            f"env_name must be one of {sorted(tasks)} with action_mode={action_mode!r}, "
+            f"got {env_name!r}"
+        )
+    return tasks[env_name]

@@ -9,7 +9,8 @@ re-grasps and no path noise beyond the controller's own lag; the experts see pos
 policy's observation also contains (object pose, end-effector pose), so the data is learnable.
 
 Use: ``expert = CanExpert(seed); expert.reset(env); action = expert.act(obs, env)`` on a
-:class:`~kan_policy.envs.robomimic.env.RobomimicEnv` (through any wrappers).
+:class:`~kan_policy.envs.robomimic.env.RobomimicEnv` (through any wrappers), of either action
+mode (``KP/Can-v0`` or ``KP/CanAbs-v0``): the same plan, as OSC deltas or as absolute poses.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kan_policy.envs.robomimic.task import ABSOLUTE
 from kan_policy.envs.robomimic.waypoints import (
     CLOSE,
     OPEN,
@@ -73,10 +75,15 @@ class _ScriptedExpert:
     def reset(self, env: gym.Env) -> None:
         """Plans the episode from the env's state just after reset."""
         robosuite_env = env.unwrapped.robosuite_env
-        self._tracker = WaypointTracker(self.plan(robosuite_env, _eef_pose(robosuite_env)[1]))
+        absolute = env.unwrapped.action_mode == ABSOLUTE
+        start = _eef_pose(robosuite_env)[1]
+        self._tracker = WaypointTracker(self.plan(robosuite_env, start), absolute=absolute)
 
     def act(self, obs: dict[str, np.ndarray], env: gym.Env) -> np.ndarray:
-        """The action ``(7,)`` for ``obs`` (the env's dict observation)."""
+        """The action ``(7,)`` for ``obs`` (the env's dict observation), in its action mode.
+
+        A normalised OSC delta, or an absolute target pose (world frame) and gripper command.
+        """
         if self._tracker is None:
             raise RuntimeError(f"{type(self).__name__}.act called before reset(env)")
         robosuite_env = env.unwrapped.robosuite_env

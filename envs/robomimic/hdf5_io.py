@@ -20,6 +20,14 @@ ignored; a missing one is an error naming it), ``actions``, ``states`` and ``rew
 = sparse reward 1), takes ``next_obs`` if present (else the next row; the last row repeats) and
 writes a ``kp:`` dataset of the task named by ``env_name``; its ``next.eef_pos`` are the
 ``robot<i>_eef_pos`` of ``next_obs``, ``(T, 3)`` or Transport's ``(T, 2, 3)``.
+
+Absolute actions (``KP/<Task>Abs-v0``): export writes the absolute-input controller config
+(robosuite 1.5's composite form: ``controller_configs["body_parts"]["right"]`` with
+``input_type="absolute"`` and ``input_ref_frame="world"``), so the file's ``env_args`` rebuild
+an env that the recorded target poses drive. Import reads a file as absolute (and of the
+``Abs`` task) if an arm part of that form says ``input_type="absolute"``, or a robosuite-1.4
+era config says ``control_delta: false`` (Diffusion Policy's ``low_dim_abs.hdf5`` files, whose
+absolute poses are in the world frame too); else as delta.
 """
 
 from __future__ import annotations
@@ -34,7 +42,14 @@ import h5py
 import numpy as np
 
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
-from kan_policy.envs.robomimic.task import TASKS, RobomimicTask, eef_shape
+from kan_policy.envs.robomimic.task import (
+    ABSOLUTE,
+    DELTA,
+    TASKS,
+    TASKS_BY_MODE,
+    RobomimicTask,
+    eef_shape,
+)
 from kan_policy.envs.task_registry import TaskSpec, get_task
 
 SOURCE = "robomimic"  # the imported datasets' source name ("<task>_robomimic")
@@ -47,7 +62,7 @@ def env_args(task: RobomimicTask) -> dict[str, Any]:
     """Robomimic's ``env_args`` of a task: what ``robosuite.make`` needs to rebuild the env."""
     from kan_policy.envs.robomimic.env import import_robosuite, robosuite_kwargs
 
-    kwargs = robosuite_kwargs(task.env_name)
+    kwargs = robosuite_kwargs(task.env_name, action_mode=task.action_mode)
     env_name = kwargs.pop("env_name")
     return {
         "env_name": env_name,
@@ -150,7 +165,7 @@ def import_robomimic_hdf5(
             raise ValueError(f"{path}: no 'data' group; not a robomimic HDF5 file")
         data = file["data"]
         args = _read_env_args(data, path)
-        task = _robomimic_task(_env_id_of(args["env_name"], path), str(path))
+        task = _robomimic_task(_env_id_of(args, path), str(path))
         if env_id is not None and env_id != task.env_id:
             raise ValueError(f"{path} holds {args['env_name']!r} ({task.env_id}), not {env_id}")
         spec = get_task(task.env_id)
@@ -180,17 +195,40 @@ def import_robomimic_hdf5(
 
 # --- helpers ----------------------------------------------------------------------------------
 def _robomimic_task(env_id: object, where: str) -> RobomimicTask:
-    for task in TASKS.values():
+    tasks = [t for mode in TASKS_BY_MODE.values() for t in mode.values()]
+    for task in tasks:
         if task.env_id == env_id:
             return task
-    known = sorted(t.env_id for t in TASKS.values())
+    known = sorted(t.env_id for t in tasks)
     raise ValueError(f"{where} is of {env_id!r}, not a robomimic task ({known})")
 
 
-def _env_id_of(env_name: object, path: Path) -> str:
+def action_mode_of(env_kwargs: dict[str, Any]) -> str:
+    """``"absolute"`` or ``"delta"``: the action mode of a file's ``env_kwargs`` (module doc)."""
+    config = env_kwargs.get("controller_configs") or {}
+    configs = config if isinstance(config, list) else [config]  # robosuite 1.4: one per robot
+    for one in configs:
+        if one.get("control_delta") is False:
+            return ABSOLUTE
+        parts = one.get("body_parts") or {}
+        arms = parts.get("arms", parts)  # robosuite 1.5: body_parts[arm] or body_parts.arms[arm]
+        if any(isinstance(p, dict) and p.get("input_type") == ABSOLUTE for p in arms.values()):
+            return ABSOLUTE
+    return DELTA
+
+
+def _env_id_of(args: dict[str, Any], path: Path) -> str:
+    env_name = args["env_name"]
     if env_name not in TASKS:
         raise ValueError(f"{path}: env_args env_name {env_name!r} is not one of {sorted(TASKS)}")
-    return TASKS[env_name].env_id
+    mode = action_mode_of(args.get("env_kwargs") or {})
+    tasks = TASKS_BY_MODE[mode]
+    if env_name not in tasks:
+        raise ValueError(
+            f"{path}: {mode} actions of {env_name!r}: no such task (absolute actions: "
+            f"{sorted(TASKS_BY_MODE[ABSOLUTE])})"
+        )
+    return tasks[env_name].env_id
 
 
 def _read_env_args(data: h5py.Group, path: Path) -> dict[str, Any]:

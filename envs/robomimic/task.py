@@ -6,12 +6,17 @@ entries. Facts measured on robosuite 1.5.1 with Panda arms (``shared/docs/enviro
 §2.2; ``tests/test_robomimic_env.py`` checks them against a freshly made env): observation
 keys and sizes, and the size of the flattened MuJoCo state ``[time, qpos, qvel]`` of each
 task's model. Transport has two arms (``robot0``, ``robot1``); the others have one.
+
+Each task takes one of two action modes (:data:`ACTION_MODES`): ``"delta"`` (robomimic's
+OSC_POSE delta actions; ``KP/<Task>-v0``) and ``"absolute"`` (the absolute target pose of the
+end effector, as robomimic's/Diffusion Policy's ``abs`` datasets; ``KP/<Task>Abs-v0``, dataset
+``<task>_abs``, for the one-arm tasks with a scripted expert: :data:`ABS_TASKS`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,6 +31,8 @@ from kan_policy.envs.task_registry import (
 )
 
 ROBOT = "Panda"
+#: m: the Panda's maximum reach (Franka Emika's datasheet: 855 mm), the absolute-action box's size.
+ROBOT_REACH = 0.855
 CONTROL_FREQ = 20  # Hz: robomimic's datasets and Diffusion Policy's evaluation
 MAX_EPISODE_STEPS = 400  # Diffusion Policy's max_steps for Lift, Can and Square
 LONG_MAX_EPISODE_STEPS = 700  # Diffusion Policy's max_steps for Transport and Tool Hang
@@ -47,6 +54,18 @@ ARM_ACTION = (
     ("gripper", 1, "normalised (+1 closes)"),
 )
 ACTION_DIM = sum(dim for _, dim, _ in ARM_ACTION)  # per arm
+#: The action modes: robosuite's OSC ``input_type`` values.
+DELTA, ABSOLUTE = "delta", "absolute"
+ACTION_MODES = (DELTA, ABSOLUTE)
+#: The per-arm entries of an absolute action: the OSC's target pose of the grip site in the world
+#: frame (robosuite's ``input_type="absolute"`` with ``input_ref_frame="world"``, as robomimic's
+#: robosuite-1.4 ``abs`` datasets), then the same gripper command.
+ARM_ABS_ACTION = (
+    ("eef_target_pos", 3, "m (world frame)"),
+    ("eef_target_rot", 3, "rad (axis-angle, world frame)"),
+    ARM_ACTION[-1],
+)
+ARM_ACTIONS = {DELTA: ARM_ACTION, ABSOLUTE: ARM_ABS_ACTION}
 
 
 def robot_keys(arm: int) -> tuple[str, ...]:
@@ -74,6 +93,7 @@ class RobomimicTask:
         arms: Number of Panda arms (robosuite's ``robots``).
         env_configuration: robosuite's ``env_configuration`` of a two-arm env (``None``: the
             one-arm default).
+        action_mode: ``"delta"`` or ``"absolute"`` (:data:`ACTION_MODES`).
     """
 
     env_id: str
@@ -84,6 +104,12 @@ class RobomimicTask:
     max_episode_steps: int = MAX_EPISODE_STEPS
     arms: int = 1
     env_configuration: str | None = None
+    action_mode: str = DELTA
+
+    @property
+    def arm_action(self) -> tuple[tuple[str, int, str], ...]:
+        """The per-arm action entries (name, size, unit) of the task's action mode."""
+        return ARM_ACTIONS[self.action_mode]
 
     @property
     def robot_keys(self) -> tuple[str, ...]:
@@ -113,8 +139,8 @@ class RobomimicTask:
 
     @property
     def action_dim(self) -> int:
-        """Size of the action: one OSC_POSE delta and gripper command per arm, arm 0 first."""
-        return ACTION_DIM * self.arms
+        """Size of the action: an OSC_POSE command and a gripper command per arm, arm 0 first."""
+        return sum(dim for _, dim, _ in self.arm_action) * self.arms
 
 
 LIFT = RobomimicTask("KP/Lift-v0", "Lift", "lift", object_dim=10, sim_state_dim=32)
@@ -142,8 +168,25 @@ TOOL_HANG = RobomimicTask(
     sim_state_dim=58,
     max_episode_steps=LONG_MAX_EPISODE_STEPS,
 )
-#: robosuite env name -> task.
+#: robosuite env name -> task (delta actions).
 TASKS: dict[str, RobomimicTask] = {t.env_name: t for t in (LIFT, CAN, SQUARE, TRANSPORT, TOOL_HANG)}
+
+
+def absolute_variant(task: RobomimicTask) -> RobomimicTask:
+    """The absolute-action variant of a task: ``KP/<Task>Abs-v0``, datasets ``<task>_abs``."""
+    name, version = task.env_id.rsplit("-", 1)
+    return replace(
+        task,
+        env_id=f"{name}Abs-{version}",
+        dataset_name=f"{task.dataset_name}_abs",
+        action_mode=ABSOLUTE,
+    )
+
+
+#: robosuite env name -> absolute-action task: the one-arm tasks with a scripted expert.
+ABS_TASKS: dict[str, RobomimicTask] = {t.env_name: absolute_variant(t) for t in (LIFT, CAN, SQUARE)}
+#: action mode -> robosuite env name -> task.
+TASKS_BY_MODE: dict[str, dict[str, RobomimicTask]] = {DELTA: TASKS, ABSOLUTE: ABS_TASKS}
 
 
 def robomimic_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
@@ -170,7 +213,7 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
     return TaskSpec(
         env_id=task.env_id,
         entry_point="kan_policy.envs.robomimic.env:RobomimicEnv",
-        kwargs={"env_name": task.env_name},
+        kwargs={"env_name": task.env_name, "action_mode": task.action_mode},
         family="robomimic",
         dataset_name=task.dataset_name,
         control_dt=1.0 / CONTROL_FREQ,
@@ -181,7 +224,7 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
         action=tuple(
             LayoutField(prefix + name, dim, unit)
             for prefix in prefixes
-            for name, dim, unit in ARM_ACTION
+            for name, dim, unit in task.arm_action
         ),
         info_fields=(
             InfoField("is_success", (), "bool"),
@@ -215,3 +258,13 @@ SQUARE_TASK = register_task(_spec(SQUARE, "kan_policy.envs.robomimic.expert:Squa
 # No scripted experts yet: their demonstrations come from robomimic's HDF5 files.
 TRANSPORT_TASK = register_task(_spec(TRANSPORT, None))
 TOOL_HANG_TASK = register_task(_spec(TOOL_HANG, None))
+# The same experts emit absolute target poses in an absolute-action env.
+LIFT_ABS_TASK = register_task(
+    _spec(ABS_TASKS[LIFT.env_name], "kan_policy.envs.robomimic.expert:LiftExpert")
+)
+CAN_ABS_TASK = register_task(
+    _spec(ABS_TASKS[CAN.env_name], "kan_policy.envs.robomimic.expert:CanExpert")
+)
+SQUARE_ABS_TASK = register_task(
+    _spec(ABS_TASKS[SQUARE.env_name], "kan_policy.envs.robomimic.expert:SquareExpert")
+)

@@ -6,7 +6,8 @@ previous phase's reference ended to the phase's target pose along a minimum-jerk
 end effector is within the phase's tolerance (or a wait limit passes). Targets are computed
 from privileged simulator state each step (so a nudged object is followed) unless the phase
 freezes its target when it starts. The action drives robosuite's OSC_POSE delta controller
-towards the reference one step ahead.
+towards the reference one step ahead; for an absolute-input OSC it is the goal pose that delta
+action would set (see :meth:`WaypointTracker.act`).
 """
 
 from __future__ import annotations
@@ -69,12 +70,39 @@ def nearest_symmetric_yaw(yaw: float, reference: float, period: float) -> float:
     return yaw + period * np.round((reference - yaw) / period)
 
 
-class WaypointTracker:
-    """Runs a sequence of phases and turns the reference pose into OSC_POSE delta actions."""
+def continuous_rotvec(rotation: Rotation, previous: np.ndarray | None) -> np.ndarray:
+    """The axis-angle vector (3,) rad of ``rotation`` nearest to ``previous``; norm <= 2 pi.
 
-    def __init__(self, phases: Sequence[Phase]) -> None:
+    A rotation by the angle ``a`` in [0, pi] about the unit axis ``u`` is ``a u`` and also
+    ``(a - 2 pi) u``. scipy gives the first, which jumps from ``~pi u`` to ``~-pi u`` where the
+    rotation's angle passes pi: a gripper pointing straight down is turned by pi about a
+    horizontal axis, so the experts' orientations lie at that boundary. Of the two, the one
+    nearer ``previous`` (``None``: scipy's) keeps a sequence of actions continuous.
+    """
+    rotvec = rotation.as_rotvec()
+    angle = float(np.linalg.norm(rotvec))
+    if previous is None or angle < 1e-9:
+        return rotvec
+    other = rotvec * (1.0 - 2.0 * np.pi / angle)
+    if np.linalg.norm(other - previous) < np.linalg.norm(rotvec - previous):
+        return other
+    return rotvec
+
+
+class WaypointTracker:
+    """Runs a sequence of phases and turns the reference pose into OSC_POSE actions.
+
+    Args:
+        phases: The plan.
+        absolute: Emit absolute goal poses (for ``input_type="absolute"``, world frame) instead
+            of normalised deltas.
+    """
+
+    def __init__(self, phases: Sequence[Phase], *, absolute: bool = False) -> None:
         if not phases:
             raise ValueError("a waypoint plan needs at least one phase")
+        self.absolute = absolute
+        self._last_rotvec: np.ndarray | None = None
         self.phases = tuple(phases)
         self.index = 0
         self._step = 0
@@ -88,6 +116,13 @@ class WaypointTracker:
 
     def act(self, eef_pos: np.ndarray, eef_rot: Rotation, env: Any) -> np.ndarray:
         """The action ``(7,)`` for this step; advances the phases.
+
+        The delta action commands a fraction (gains) of the error between the reference one step
+        ahead and the end effector, clipped to [-1, 1]. The absolute action is the goal pose that
+        this delta action sets in robosuite's delta OSC (``eef + 0.05 m x delta`` and
+        ``rotvec(0.5 rad x delta) * eef``, as robomimic's/Diffusion Policy's conversion of delta
+        datasets to ``abs`` ones), its orientation as the axis-angle vector continuous with the
+        previous action's (:func:`continuous_rotvec`): both modes move the arm alike.
 
         Args:
             eef_pos: End-effector position (3,) m, world frame.
@@ -110,8 +145,13 @@ class WaypointTracker:
         self._step += 1
         position = POSITION_GAIN * (ref_pos - eef_pos) / POSITION_SCALE
         rotation = ROTATION_GAIN * (ref_rot * eef_rot.inv()).as_rotvec() / ROTATION_SCALE
-        action = np.concatenate([position, rotation, [phase.gripper]])
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        delta = np.clip(np.concatenate([position, rotation]), -1.0, 1.0)
+        if not self.absolute:
+            return np.append(delta, phase.gripper).astype(np.float32)
+        goal_pos = np.asarray(eef_pos) + POSITION_SCALE * delta[:3]
+        goal_rot = Rotation.from_rotvec(ROTATION_SCALE * delta[3:]) * eef_rot
+        self._last_rotvec = continuous_rotvec(goal_rot, self._last_rotvec)
+        return np.concatenate([goal_pos, self._last_rotvec, [phase.gripper]]).astype(np.float32)
 
     def _target(self, env: Any) -> tuple[np.ndarray, Rotation]:
         if self.phase.freeze:

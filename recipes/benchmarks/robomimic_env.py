@@ -25,7 +25,7 @@ import numpy as np
 import kan_policy.envs  # noqa: F401  (registers KP/*)
 from kan_policy.envs import get_task
 from kan_policy.envs.robomimic.env import make_robosuite_env, robosuite_kwargs
-from kan_policy.envs.robomimic.task import TASKS
+from kan_policy.envs.robomimic.task import ABS_TASKS, TASKS
 from kan_policy.envs.task_registry import resolve
 
 ROUNDS = 5
@@ -34,9 +34,14 @@ ROUNDS = 5
 def step_rates(env_id: str, n_steps: int, seed: int = 0) -> dict[str, float]:
     """Steps per second of raw robosuite and of the Gymnasium env (medians of the rounds)."""
     env = gym.make(env_id, max_episode_steps=None, disable_env_checker=True)
-    raw = make_robosuite_env(**robosuite_kwargs(env.unwrapped.task.env_name))
-    shape = (n_steps, *env.action_space.shape)
-    actions = np.random.default_rng(seed).uniform(-1, 1, size=shape).astype(np.float32)
+    unwrapped = env.unwrapped
+    raw = make_robosuite_env(
+        **robosuite_kwargs(unwrapped.task.env_name, action_mode=unwrapped.action_mode)
+    )
+    space = env.action_space  # absolute-pose ids: targets inside their box, as a policy's
+    shape = (n_steps, *space.shape)
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(space.low, space.high, size=shape).astype(np.float32)
     rates: dict[str, list[float]] = {"raw": [], "wrapped": []}
     for round_index in range(ROUNDS):
         order = ("raw", "wrapped") if round_index % 2 == 0 else ("wrapped", "raw")
@@ -88,7 +93,8 @@ def expert_success(env_id: str, episodes: int, start_seed: int) -> dict[str, flo
 def main() -> None:
     """Runs the measurements and prints one line per task and measurement."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    with_expert = [t.env_id for t in TASKS.values() if get_task(t.env_id).demos.expert is not None]
+    tasks = [*TASKS.values(), *ABS_TASKS.values()]
+    with_expert = [t.env_id for t in tasks if get_task(t.env_id).demos.expert is not None]
     parser.add_argument("--envs", nargs="+", default=with_expert)
     parser.add_argument("--steps", type=int, default=300, help="steps per step-rate round")
     parser.add_argument("--episodes", type=int, default=50, help="expert episodes (0: skip)")
