@@ -1,4 +1,4 @@
-"""The scripted kitchen expert: bad subtask lists are refused; a demonstration succeeds."""
+"""The scripted kitchen expert: bad subtask lists are refused; subtasks and demos succeed."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import pytest
 
 from kan_policy.envs import get_task
 from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
+from kan_policy.envs.kitchen.env import subtask_distance
 from kan_policy.envs.kitchen.expert import KitchenExpert
-from kan_policy.envs.kitchen.task import ENV_ID, EXPERT_SUBTASKS
+from kan_policy.envs.kitchen.task import ENV_ID, EXPERT_SUBTASKS, MAX_EPISODE_STEPS
 
 
 @pytest.mark.parametrize(
@@ -42,6 +43,24 @@ def test_one_subtask_is_completed_smoothly():
     assert speed.max() < 1.5  # m/s: no jumps (the Franka reaches about 1.7 m/s)
 
 
+def test_a_knob_is_grasped_and_turned_past_its_threshold():
+    env = gym.make(ENV_ID, terminate_after=2)  # the episode goes on after the knob
+    expert = KitchenExpert(1, subtasks=["top burner"])
+    obs, _ = env.reset(seed=1)
+    expert.reset(env)
+    steps = 0
+    while steps < 80:
+        obs, _, terminated, _, info = env.step(expert.act(obs, env))
+        steps += 1
+        if expert.current is None:  # the plan is over: fingers open, the gripper let go
+            break
+    env.close()
+    assert expert.current is None and info["completed"][1] and not terminated
+    # The twist ends 0.2 inside the 0.3 threshold; let go, the knob stays there.
+    assert subtask_distance(info["qpos"], "top burner") < 0.15
+    assert subtask_distance(info["qpos"], "bottom burner") > 0.8  # the knob below is untouched
+
+
 @pytest.mark.slow
 def test_a_whole_demonstration_succeeds():
     task = get_task(ENV_ID)
@@ -49,3 +68,17 @@ def test_a_whole_demonstration_succeeds():
     success, columns = run_episode(env, KitchenExpert(500001), 500001)
     env.close()
     assert success and columns["next.num_completed"][-1] == len(EXPERT_SUBTASKS)
+
+
+@pytest.mark.slow
+def test_demonstrations_succeed_with_time_to_spare():
+    """10 tuning seeds: all complete the 4 subtasks well inside the 280-step limit."""
+    task = get_task(ENV_ID)
+    env = gym.make(ENV_ID, **task.demos.env_kwargs)
+    lengths = []
+    for seed in range(500010, 500020):
+        success, columns = run_episode(env, KitchenExpert(seed), seed)
+        assert success, seed
+        lengths.append(len(columns["action"]))
+    env.close()
+    assert max(lengths) < MAX_EPISODE_STEPS - 20

@@ -153,6 +153,8 @@ class Segment:
         done: Optional early exit: the segment ends once ``done()`` is true.
         joints: Target arm joints (7,) of a joint-space move from the configuration the arm has
             when the segment starts (free-space travel: smooth and always feasible).
+        settle: After ``steps``, hold the end pose up to this many more steps until the arm has
+            caught up with it (every joint within the expert's tolerance) or ``done()``.
     """
 
     path: PosePath | None
@@ -160,3 +162,4 @@ class Segment:
     grip: float
     done: Callable[[], bool] | None = None
     joints: np.ndarray | None = None
+    settle: int = 0
