@@ -53,7 +53,6 @@ ARM_ACTION = (
     ("eef_delta_rot", 3, "normalised (1 = 0.5 rad)"),
     ("gripper", 1, "normalised (+1 closes)"),
 )
-ACTION_DIM = sum(dim for _, dim, _ in ARM_ACTION)  # per arm
 #: The action modes: robosuite's OSC ``input_type`` values.
 DELTA, ABSOLUTE = "delta", "absolute"
 ACTION_MODES = (DELTA, ABSOLUTE)
@@ -71,11 +70,6 @@ ARM_ACTIONS = {DELTA: ARM_ACTION, ABSOLUTE: ARM_ABS_ACTION}
 def robot_keys(arm: int) -> tuple[str, ...]:
     """The robomimic low-dim keys of arm ``arm`` (``robot<arm>_eef_pos``, ...), in order."""
     return tuple(f"robot{arm}_{key}" for key in ARM_KEYS)
-
-
-#: The keys of a one-arm task (Lift, Can, Square, Tool Hang).
-ROBOT_KEYS = robot_keys(0)
-OBS_KEYS = (OBJECT_KEY, *ROBOT_KEYS)
 
 
 @dataclass(frozen=True)
