@@ -5,6 +5,7 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+from test_records import two_arm_record
 
 from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
 from kan_policy.agents.evaluation.protocol import evaluate_protocol
@@ -40,21 +41,7 @@ def read_png(path):
 
 
 def test_a_two_arm_record_draws_both_paths(tmp_path):
-    t = np.linspace(0.0, 1.0, 60)[:, None]
-    arms = [np.hstack([t, np.sin(3 * t), 1 + 0 * t]), np.hstack([-t, 0.5 + t**2, 1 + 0 * t])]
-    record = build_task_episode_record(
-        get_task("KP/Transport-v0"),
-        positions=np.stack(arms, axis=1),
-        steps=59,
-        info={"is_success": np.zeros(59, dtype=bool)},
-        seed=0,
-        inference_latency_ms=1.0,
-        checkpoint_id="last",
-        checkpoint_step=1,
-        training_seed=0,
-        variant="KP-C",
-        task="Transport",
-    )
+    record = two_arm_record()
     image = read_png(plot_trajectories({"KP-C": [record]}, tmp_path / "two.png"))
     assert image.std() > 10
 
