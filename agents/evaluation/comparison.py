@@ -12,9 +12,10 @@ recipe itself, the earlier ones here, resumably). The paper's protocol then sele
 training seed (headline: mean of the top-k by test score; also max and last) and averages over
 seeds. Writes to ``--out``: ``table.md`` (the table's layout, relative improvements, the paper's
 numbers beside ours, settings and wall time), ``results.json``/``.csv`` (every episode),
-``protocol.json``, ``trajectories.png`` (best checkpoint of the first seed of each variant) and
-``metrics.png``. Rerunning the same command resumes training and evaluation where they stopped.
-Extra recipe settings go through ``--override KEY=VALUE`` (Hydra syntax, applied to every variant).
+``protocol.json``, ``trajectories.png`` (best checkpoint of the first seed of each variant;
+robot tasks' 3-D paths also in ``trajectories_3d.png``) and ``metrics.png``. Rerunning the same
+command resumes training and evaluation where they stopped. Extra recipe settings go through
+``--override KEY=VALUE`` (Hydra syntax, applied to every variant).
 """
 
 from __future__ import annotations

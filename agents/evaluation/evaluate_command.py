@@ -9,8 +9,9 @@ A CHECKPOINT is a snapshot file or a training run folder (its ``snapshots/last.c
 ``--out``: ``results.json`` / ``results.csv`` (one record per episode: seed, success, score, time,
 positions, curvatures, DSJ, latency), ``evaluation.json`` (which files were evaluated, with which
 settings), ``summary.json`` (the printed table as JSON rows), ``trajectories.png`` (agent paths
-coloured by local curvature, the two checkpoints side by side), ``metrics.png`` (success, time and
-curvature bars) and ``videos/episode_<seed>.mp4`` (``videos/<checkpoint>/`` with two checkpoints).
+coloured by local curvature, the two checkpoints side by side; robot tasks' 3-D paths also in
+``trajectories_3d.png``), ``metrics.png`` (success, time and curvature bars) and
+``videos/episode_<seed>.mp4`` (``videos/<checkpoint>/`` with two checkpoints).
 
 Records are saved after every round of ``--num-envs`` episodes: after an interruption, rerun the
 same command to run only the missing seeds (the folder must hold the same checkpoint files).
@@ -213,7 +214,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(table)
     (args.out / "summary.json").write_text(json.dumps(rows, indent=2))
     task = get_task(snapshots[0].env_id)
-    write_trajectory_figure(
+    figures = write_trajectory_figure(
         records_by_label, args.out / "trajectories.png", task, args.plot_episodes
     )
     write_checkpoint_bars(records_by_label, args.out / "metrics.png")
@@ -223,8 +224,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             video_dir = video_dir / _slug(label)
         write_videos(videos, video_dir, task)
     print(
-        f"wrote {args.out}/: results.json, results.csv, summary.json, trajectories.png, "
-        f"metrics.png{', videos/' if args.video else ''}"
+        f"wrote {args.out}/: results.json, results.csv, summary.json, "
+        f"{', '.join(f.name for f in figures)}, metrics.png{', videos/' if args.video else ''}"
     )
     return 0
 

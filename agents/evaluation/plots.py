@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.axes import Axes
+from matplotlib.cm import ScalarMappable
 from matplotlib.collections import LineCollection
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
@@ -24,28 +25,43 @@ from kan_policy.agents.evaluation.records import EpisodeRecord
 GoalOutline = np.ndarray | Callable[[Axes], None]
 
 
-def _segment_curvatures(record: EpisodeRecord) -> list[tuple[np.ndarray, np.ndarray]]:
-    """:func:`_segment_curvature` of each end-effector path of a record."""
-    return [_segment_curvature(record, path) for path in end_effector_paths(record.positions)]
+CURVATURE_COLOUR_MAP = colormaps["viridis"].with_extremes(bad="lightgrey")
 
 
-def _segment_curvature(
-    record: EpisodeRecord, positions: np.ndarray
+def segment_curvatures(record: EpisodeRecord, dims: int = 2) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`segment_curvature` of each end-effector path of a record."""
+    return [segment_curvature(record, path, dims) for path in end_effector_paths(record.positions)]
+
+
+def segment_curvature(
+    record: EpisodeRecord, positions: np.ndarray, dims: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Polyline segments ``(N-1, 2, 2)`` in the x-y plane and one curvature per segment."""
+    """Polyline segments of one end-effector path and the local curvature of each segment.
+
+    Args:
+        record: The episode (its ``dt``, ``speed_epsilon`` and smoothing set the curvature).
+        positions: The path ``(N, 2|3)`` in ``record.length_unit``.
+        dims: Leading coordinates kept in the segments (2: the x-y plane); the curvature always
+            uses all of them.
+
+    Returns:
+        ``(segments, curvature)`` of shapes ``(N-1, 2, dims)`` and ``(N-1,)``, curvature in
+        1/length, NaN where undefined.
+    """
     sigma = None if math.isnan(record.smoothing_sigma) else record.smoothing_sigma
     curvature, _ = local_curvature(
         positions, record.dt, speed_epsilon=record.speed_epsilon, smoothing_sigma=sigma
     )
-    xy = positions[:, :2]
-    segments = np.stack([xy[:-1], xy[1:]], axis=1)
+    kept = positions[:, :dims]
+    segments = np.stack([kept[:-1], kept[1:]], axis=1)
     # Segment i joins samples i and i+1; colour it by interior sample i+1 (the last one repeats).
     if curvature.size == 0:
         return segments, np.full(len(segments), np.nan)
     return segments, np.append(curvature, curvature[-1])[: len(segments)]
 
 
-def _colour_norm(values: list[np.ndarray]) -> LogNorm:
+def colour_norm(values: list[np.ndarray]) -> LogNorm:
+    """Log colour scale over the 2nd-98th percentile of the positive finite ``values``."""
     pooled = np.concatenate(values) if values else np.empty(0)
     positive = pooled[np.isfinite(pooled) & (pooled > 0)]
     if positive.size == 0:
@@ -55,6 +71,70 @@ def _colour_norm(values: list[np.ndarray]) -> LogNorm:
     if not high > low:
         low, high = low / 10, high * 10
     return LogNorm(vmin=low, vmax=high, clip=True)
+
+
+def drawn_records(
+    records_by_method: Mapping[str, Sequence[EpisodeRecord]], max_episodes: int
+) -> tuple[dict[str, list[EpisodeRecord]], str]:
+    """The first ``max_episodes`` records of each method, validated, and their length unit."""
+    if not records_by_method:
+        raise ValueError("records_by_method must hold at least one method")
+    if isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1:
+        raise ValueError(f"max_episodes must be a positive int, got {max_episodes!r}")
+    drawn: dict[str, list[EpisodeRecord]] = {}
+    for method, records in records_by_method.items():
+        chosen = list(records)[:max_episodes]
+        if not chosen:
+            raise ValueError(f"method {method!r} has no records to draw")
+        for record in chosen:
+            if not isinstance(record, EpisodeRecord):
+                raise TypeError(f"records of {method!r} must be EpisodeRecord objects")
+            if record.positions is None:
+                raise ValueError(f"a record of {method!r} has no positions (load the JSON records)")
+        drawn[method] = chosen
+    units = {r.length_unit for records in drawn.values() for r in records}
+    if len(units) != 1:
+        raise ValueError(f"all records must share one length unit, got {sorted(units)}")
+    return drawn, units.pop()
+
+
+def data_extent(drawn: Mapping[str, Sequence[EpisodeRecord]], dims: int = 2) -> tuple[float, ...]:
+    """``(min_0, max_0, min_1, max_1, ...)`` of the first ``dims`` coordinates of all paths.
+
+    The margin, 5 % of the largest range, is the same on every axis.
+    """
+    points = np.concatenate(
+        [
+            p[:, :dims]
+            for records in drawn.values()
+            for r in records
+            for p in end_effector_paths(r.positions)
+        ]
+    )
+    low, high = points.min(axis=0), points.max(axis=0)
+    margin = 0.05 * max(float((high - low).max()), 1e-9)
+    return tuple(float(v) for pair in zip(low - margin, high + margin, strict=True) for v in pair)
+
+
+def mark_path_ends(ax: Axes, segments: np.ndarray) -> None:
+    """Start (black dot) and end (red cross) of a path given as segments ``(N-1, 2, 2|3)``."""
+    ax.plot(*segments[0, 0], marker="o", color="black", ms=4)
+    ax.plot(*segments[-1, 1], marker="x", color="red", ms=6)
+
+
+def add_curvature_colourbar(
+    figure: Figure, mappable: ScalarMappable, axes: Sequence[Axes], unit: str
+) -> None:
+    """The colourbar of the curvature colours beside ``axes``; ``unit`` is the length unit."""
+    figure.colorbar(mappable, ax=list(axes), label=f"local curvature (1/{unit}, log scale)")
+
+
+def save_figure(figure: Figure, path: str | Path) -> Path:
+    """Write ``figure`` as a PNG at 100 dpi to ``path``, creating parent folders; return it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=100)
+    return path
 
 
 def _draw_goal(ax: Axes, goal: GoalOutline | None) -> None:
@@ -83,8 +163,8 @@ def plot_trajectories(
     """Draw agent paths, coloured by local curvature on a log scale, one panel per method.
 
     In the spirit of the paper's Fig. 1. Curvature uses each record's ``speed_epsilon`` (and
-    smoothing); 3-D positions are projected on the x-y plane; a record with several end
-    effectors draws each one's path. The colour range is the 2nd-98th
+    smoothing); 3-D positions are projected on the x-y plane (``plots_3d`` draws them in 3-D); a
+    record with several end effectors draws each one's path. The colour range is the 2nd-98th
     percentile of all plotted curvatures (values outside are clipped); undefined values are grey.
 
     Args:
@@ -102,46 +182,26 @@ def plot_trajectories(
     Returns:
         The path written.
     """
-    if not records_by_method:
-        raise ValueError("records_by_method must hold at least one method")
-    if isinstance(max_episodes, bool) or not isinstance(max_episodes, int) or max_episodes < 1:
-        raise ValueError(f"max_episodes must be a positive int, got {max_episodes!r}")
-    drawn: dict[str, list[EpisodeRecord]] = {}
-    for method, records in records_by_method.items():
-        chosen = list(records)[:max_episodes]
-        if not chosen:
-            raise ValueError(f"method {method!r} has no records to draw")
-        for record in chosen:
-            if not isinstance(record, EpisodeRecord):
-                raise TypeError(f"records of {method!r} must be EpisodeRecord objects")
-            if record.positions is None:
-                raise ValueError(f"a record of {method!r} has no positions (load the JSON records)")
-        drawn[method] = chosen
-    units = {r.length_unit for records in drawn.values() for r in records}
-    if len(units) != 1:
-        raise ValueError(f"all records must share one length unit, got {sorted(units)}")
-    unit = units.pop()
-    lines = {
-        m: [s for r in records for s in _segment_curvatures(r)] for m, records in drawn.items()
-    }
-    norm = _colour_norm([c for per_method in lines.values() for _, c in per_method])
+    drawn, unit = drawn_records(records_by_method, max_episodes)
+    lines = {m: [s for r in records for s in segment_curvatures(r)] for m, records in drawn.items()}
+    norm = colour_norm([c for per_method in lines.values() for _, c in per_method])
     if extent is None:
-        extent = _data_extent(drawn)
+        extent = data_extent(drawn)
 
     figure = Figure(figsize=(5.0 * len(drawn) + 1.0, 5.0), layout="constrained")
     axes = figure.subplots(1, len(drawn), squeeze=False)[0]
-    colour_map = colormaps["viridis"].with_extremes(bad="lightgrey")
     collection = None
     for ax, (method, per_method) in zip(axes, lines.items(), strict=True):
         if background is not None:
             ax.imshow(background, extent=extent, origin="lower" if not invert_y else "upper")
         _draw_goal(ax, goal)
         for segments, curvature in per_method:
-            collection = LineCollection(segments, cmap=colour_map, norm=norm, linewidths=2.0)
+            collection = LineCollection(
+                segments, cmap=CURVATURE_COLOUR_MAP, norm=norm, linewidths=2.0
+            )
             collection.set_array(np.ma.masked_invalid(curvature))
             ax.add_collection(collection)
-            ax.plot(*segments[0, 0], marker="o", color="black", ms=4)
-            ax.plot(*segments[-1, 1], marker="x", color="red", ms=6)
+            mark_path_ends(ax, segments)
         n_success = sum(r.success for r in drawn[method])
         ax.set_title(f"{method}: {len(drawn[method])} episodes, {n_success} successful")
         ax.set_xlim(extent[0], extent[1])
@@ -149,25 +209,8 @@ def plot_trajectories(
         ax.set_aspect("equal")
         ax.set_xlabel(f"x ({unit})")
         ax.set_ylabel(f"y ({unit})")
-    figure.colorbar(collection, ax=list(axes), label=f"local curvature (1/{unit}, log scale)")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=100)
-    return path
-
-
-def _data_extent(drawn: Mapping[str, Sequence[EpisodeRecord]]) -> tuple[float, float, float, float]:
-    xy = np.concatenate(
-        [
-            p[:, :2]
-            for records in drawn.values()
-            for r in records
-            for p in end_effector_paths(r.positions)
-        ]
-    )
-    low, high = xy.min(axis=0), xy.max(axis=0)
-    margin = 0.05 * max(float((high - low).max()), 1e-9)
-    return (low[0] - margin, high[0] + margin, low[1] - margin, high[1] + margin)
+    add_curvature_colourbar(figure, collection, axes, unit)
+    return save_figure(figure, path)
 
 
 def plot_metric_bars(
@@ -223,7 +266,4 @@ def plot_metric_bars(
         ax.set_ylabel(f"{spec.label} ({', '.join(sorted(units))})")
         ax.set_xticks(positions, labels, rotation=20)
         ax.set_title(f"{spec.label} ({'higher' if spec.higher_is_better else 'lower'} is better)")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=100)
-    return path
+    return save_figure(figure, path)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from kan_policy.agents.evaluation.plots import plot_metric_bars, plot_trajectories
+from kan_policy.agents.evaluation.plots_3d import plot_trajectories_3d
 from kan_policy.agents.evaluation.protocol import ProtocolResult, evaluate_protocol
 from kan_policy.agents.evaluation.records import EpisodeRecord
 from kan_policy.agents.evaluation.video import write_mp4
@@ -21,27 +22,36 @@ def write_trajectory_figure(
     path: Path,
     task: TaskSpec,
     max_episodes: int = 4,
-) -> Path:
+) -> list[Path]:
     """End-effector paths of the first episodes over the task's plot area, colour = curvature.
+
+    3-D positions (robot tasks) are also drawn in 3-D, in ``<stem>_3d.png`` beside ``path``.
 
     Args:
         records_by_method: Panel title → records with positions (one panel each, side by side).
-        path: Output PNG.
-        task: The task: plot extent, goal outline, y direction.
+        path: Output PNG of the x-y figure.
+        task: The task: plot extent (x-y figure only), goal outline, y direction.
         max_episodes: Episodes drawn per panel.
 
     Returns:
-        The path written.
+        The files written: ``path``, then the 3-D figure if there is one.
     """
     goal = resolve(task.plot.goal) if task.plot.goal is not None else None
-    return plot_trajectories(
-        records_by_method,
-        path,
-        max_episodes=max_episodes,
-        goal=goal() if goal is not None else None,
-        extent=task.plot.extent,
-        invert_y=task.plot.invert_y,
-    )
+    written = [
+        plot_trajectories(
+            records_by_method,
+            path,
+            max_episodes=max_episodes,
+            goal=goal() if goal is not None else None,
+            extent=task.plot.extent,
+            invert_y=task.plot.invert_y,
+        )
+    ]
+    drawn = [r for records in records_by_method.values() for r in list(records)[:max_episodes]]
+    if all(r.positions.shape[-1] == 3 for r in drawn):
+        path_3d = path.with_name(f"{path.stem}_3d{path.suffix}")
+        written.append(plot_trajectories_3d(records_by_method, path_3d, max_episodes))
+    return written
 
 
 def write_checkpoint_bars(
