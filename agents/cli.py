@@ -4,6 +4,7 @@ Installed as a console script with the package, so it works from any directory w
 repository's ``recipes/`` folder (which holds thin scripts over the same functions)::
 
     kan-policy collect --env KP/PushT-v0 --episodes 200 --seed 0 --workers 2
+    kan-policy collect --env KP/Can-v0 --source mh               # another scripted source
     kan-policy export --env KP/Can-v0 --out can_ph.hdf5          # robomimic HDF5
     kan-policy train kp_c env=KP/PushT-v0 train.steps=2000      # Hydra overrides, validated
     kan-policy evaluate outputs/kp_c/KP_PushT-v0/seed0 --episodes 50
@@ -40,9 +41,15 @@ def add_collect_arguments(parser: argparse.ArgumentParser) -> None:
         "--episodes",
         type=int,
         default=None,
-        help="successful episodes wanted (default: the recipes' data.episodes for the task)",
+        help="successful episodes wanted (default: the recipes' data.episodes for the task "
+        "and source)",
     )
     parser.add_argument("--seed", type=int, default=0, help="collection seed (>= 0)")
+    parser.add_argument(
+        "--source",
+        default=EXPERT_SOURCE,
+        help=f"scripted source: {EXPERT_SOURCE} (default) or another of the task's, e.g. mh",
+    )
     parser.add_argument("--out", default=None, help="dataset root (default: project data root)")
     parser.add_argument("--name", default=None, help="dataset name (default: per env id)")
     parser.add_argument("--workers", type=int, default=2, help="worker processes")
@@ -54,16 +61,19 @@ def add_collect_arguments(parser: argparse.ArgumentParser) -> None:
 def run_collect(args: argparse.Namespace) -> int:
     """Collect scripted-expert demonstrations (resumable: rerun the same command)."""
     root = args.out if args.out is not None else default_dataset_root()
-    name = args.name if args.name is not None else dataset_name(args.env)
+    name = args.name if args.name is not None else dataset_name(args.env, args.source)
     from kan_policy.agents.training.config_schema import task_demo_count
 
-    episodes = args.episodes if args.episodes is not None else task_demo_count(args.env)
+    episodes = args.episodes
+    if episodes is None:
+        episodes = task_demo_count(args.env, args.source)
     start = time.perf_counter()
     try:
         path = collect_demos(
             args.env,
             episodes,
             seed=args.seed,
+            source=args.source,
             root=root,
             name=name,
             workers=args.workers,
@@ -90,7 +100,9 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--format", default=None, help="public format (default: the task's only exporter)"
     )
-    parser.add_argument("--source", default=EXPERT_SOURCE, help="dataset source (default: expert)")
+    parser.add_argument(
+        "--source", default=EXPERT_SOURCE, help=f"dataset source (default: {EXPERT_SOURCE})"
+    )
     parser.add_argument("--root", default=None, help="dataset root (default: project data root)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 

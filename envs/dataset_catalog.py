@@ -16,11 +16,10 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-from kan_policy.envs.task_registry import get_task, registered_tasks
+from kan_policy.envs.task_registry import EXPERT_SOURCE, get_task, registered_tasks
 
 DATA_ROOT_ENV_VAR = "KAN_POLICY_DATA_ROOT"
 DATASET_PREFIX = "kp"
-EXPERT_SOURCE = "expert"  # scripted-expert demonstrations (``collect_demos``)
 _FACTORY_SPEC = "kan_policy.envs.demo_replay_buffer:KPDemoExperienceReplay"
 _TORCHRL_REGISTRY_MODULE = "torchrl.data.datasets.utils"
 
@@ -37,9 +36,18 @@ def default_dataset_root() -> Path:
     return Path("~/.cache/kan_policy/datasets").expanduser()
 
 
+def scripted_sources(env_id: str) -> tuple[str, ...]:
+    """The sources ``collect_demos`` writes: ``"expert"`` and the task's other scripted ones.
+
+    ``"expert"`` is listed for every task (``collect_demos`` takes any policy); the rest are
+    :attr:`DemoSource.scripted`'s names (e.g. robomimic's ``"mh"``).
+    """
+    return (EXPERT_SOURCE, *get_task(env_id).demos.scripted)
+
+
 def dataset_sources(env_id: str) -> tuple[str, ...]:
-    """The data sources of a task: ``"expert"`` and the names of its importers."""
-    return (EXPERT_SOURCE, *get_task(env_id).demos.importers)
+    """The data sources of a task: its scripted sources, then the names of its importers."""
+    return (*scripted_sources(env_id), *get_task(env_id).demos.importers)
 
 
 def dataset_name(env_id: str, source: str = EXPERT_SOURCE) -> str:
@@ -47,8 +55,8 @@ def dataset_name(env_id: str, source: str = EXPERT_SOURCE) -> str:
 
     Args:
         env_id: A registered task id.
-        source: ``"expert"`` (scripted demos from ``collect_demos``) or one of the task's
-            importers (e.g. ``"human"``).
+        source: ``"expert"`` (the default scripted expert's demos), another of the task's
+            scripted sources (e.g. ``"mh"``) or one of its importers (e.g. ``"human"``).
 
     Returns:
         ``"<task dataset_name>_<source>"``; ``load_dataset("kp:<name>")`` loads it.

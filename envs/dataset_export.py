@@ -9,7 +9,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_name, default_dataset_root
+from kan_policy.envs.dataset_catalog import (
+    EXPERT_SOURCE,
+    dataset_name,
+    default_dataset_root,
+    scripted_sources,
+)
+from kan_policy.envs.demo_collection import collect_demos_command
 from kan_policy.envs.task_registry import get_task, registered_tasks, resolve
 
 
@@ -33,7 +39,8 @@ def export_dataset(
         env_id: A registered task id.
         out: The file to write.
         file_format: One of :func:`export_formats` (``None``: the task's only one).
-        source: The dataset's source (``"expert"`` or one of the task's importers).
+        source: The dataset's source (``"expert"``, another scripted source such as ``"mh"``,
+            or one of the task's importers).
         root: Dataset root (``None``: :func:`default_dataset_root`).
         overwrite: Replace an existing ``out``.
 
@@ -57,9 +64,10 @@ def export_dataset(
         env_id, source
     )
     if not dataset.is_dir():
-        raise ValueError(
-            f"no dataset at {dataset}: collect it first (kan-policy collect --env {env_id})"
-        )
+        if source not in scripted_sources(env_id):
+            raise ValueError(f"no dataset at {dataset}: {get_task(env_id).demos.importers[source]}")
+        command = collect_demos_command(env_id, None, None, source=source)
+        raise ValueError(f"no dataset at {dataset}: collect it first ({command})")
     exporter = resolve(get_task(env_id).demos.exporters[file_format])
     return Path(exporter(dataset, out, overwrite=overwrite))
 

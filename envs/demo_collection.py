@@ -36,7 +36,12 @@ import gymnasium as gym
 import numpy as np
 from tqdm.auto import tqdm
 
-from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_name, default_dataset_root
+from kan_policy.envs.dataset_catalog import (
+    EXPERT_SOURCE,
+    dataset_name,
+    default_dataset_root,
+    scripted_sources,
+)
 from kan_policy.envs.seeding import SEED_LIMIT, check_seed_range
 from kan_policy.envs.task_registry import TaskSpec, flatten_observation, get_task, resolve
 
@@ -78,9 +83,14 @@ class _CollectionConfig:
     policy: PolicySpec
     max_steps: int | None
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    source: str = EXPERT_SOURCE
 
     def identity(self) -> dict[str, Any]:
-        """JSON-able settings that must match for existing attempts to be reused."""
+        """JSON-able settings that must match for existing attempts to be reused.
+
+        The source is not part of it: the policy's name and version tell the sources' experts
+        apart, and datasets collected before sources existed keep their identity.
+        """
         return {
             "env_id": self.env_id,
             "seed": self.seed,
@@ -127,30 +137,58 @@ def check_collection_seed(seed: int, n_episodes: int, max_attempts: int | None =
     check_seed_range(attempt_seed(seed, 0), attempts, name=name)
 
 
-def expert_policy_spec(env_id: str) -> PolicySpec:
-    """The scripted expert the task of ``env_id`` declares.
+def check_scripted_source(env_id: str, source: str) -> None:
+    """Raises ValueError unless ``source`` is one of the task's scripted sources.
+
+    The message lists them (and says how to import an importer's source).
+    """
+    sources = scripted_sources(env_id)
+    if source in sources:
+        return
+    importers = get_task(env_id).demos.importers
+    how = f" ({source!r} is imported: {importers[source]})" if source in importers else ""
+    raise ValueError(f"a collection's source for {env_id} is one of {sources}, not {source!r}{how}")
+
+
+def expert_policy_spec(env_id: str, source: str = EXPERT_SOURCE) -> PolicySpec:
+    """The scripted expert the task of ``env_id`` declares for ``source``.
 
     Args:
         env_id: A registered task id.
+        source: ``"expert"`` (``DemoSource.expert``) or a name of ``DemoSource.scripted``.
 
     Returns:
         A :class:`PolicySpec` of the expert (named after it, with its ``VERSION``).
 
     Raises:
-        ValueError: An unregistered ``env_id``, or a task without a scripted expert.
+        ValueError: An unregistered ``env_id``, a source that is not scripted, or a task without
+            a default scripted expert.
     """
+    check_scripted_source(env_id, source)
     task = get_task(env_id)
-    if task.demos.expert is None:
+    if source != EXPERT_SOURCE:
+        target = task.demos.scripted[source]
+    elif task.demos.expert is None:
         raise ValueError(f"task {task.env_id!r} has no scripted expert; pass policy=")
-    expert = resolve(task.demos.expert)
+    else:
+        target = task.demos.expert
+    expert = resolve(target)
     return PolicySpec(expert, getattr(expert, "__name__", type(expert).__name__), expert.VERSION)
 
 
 def collect_demos_command(
-    env_id: str, episodes: int, seed: int, root: str | os.PathLike | None = None
+    env_id: str,
+    episodes: int | None,
+    seed: int | None,
+    root: str | os.PathLike | None = None,
+    source: str = EXPERT_SOURCE,
 ) -> str:
-    """The shell command that collects a dataset (``kan-policy collect``)."""
-    command = f"kan-policy collect --env {env_id} --episodes {episodes} --seed {seed}"
+    """The shell command that collects a dataset (``kan-policy collect``; None: its default)."""
+    command = f"kan-policy collect --env {env_id}"
+    for option, value in (("episodes", episodes), ("seed", seed)):
+        command += f" --{option} {value}" if value is not None else ""
+    if source != EXPERT_SOURCE:
+        command += f" --source {source}"
     if root is not None:
         command += f" --out {shlex.quote(str(root))}"
     return command
@@ -209,6 +247,7 @@ def collect_demos(
     n_episodes: int,
     *,
     seed: int = 0,
+    source: str = EXPERT_SOURCE,
     root: str | os.PathLike | None = None,
     name: str | None = None,
     workers: int = 2,
@@ -226,10 +265,13 @@ def collect_demos(
         n_episodes: Successful episodes wanted (>= 1).
         seed: Collection seed (>= 0); attempt ``k`` uses reset seed ``seed * 1_000_000 + k``,
             which must stay below 2**32 (see :func:`check_collection_seed`).
+        source: A scripted source of the task (``"expert"``, or e.g. robomimic's ``"mh"``): the
+            dataset's ``source`` and, without ``policy``, whose expert collects.
         root: Dataset root; default :func:`~kan_policy.envs.dataset_catalog.default_dataset_root`.
-        name: Dataset name; default ``dataset_name(env_id, EXPERT_SOURCE)``.
+        name: Dataset name; default ``dataset_name(env_id, source)``.
         workers: Worker processes (>= 1); 1 runs in this process.
-        policy: The demonstrating policy; default :func:`expert_policy_spec` of ``env_id``.
+        policy: The demonstrating policy; default :func:`expert_policy_spec` of ``env_id`` and
+            ``source``.
         max_steps: Episode step limit; None keeps the task's ``max_episode_steps``.
         max_attempts: Give up after this many attempts; default :func:`default_max_attempts`.
         env_kwargs: Extra ``gym.make`` keyword arguments (over the task's
@@ -254,16 +296,18 @@ def collect_demos(
         raise ValueError(f"max_steps must be None or an int >= 1, got {max_steps!r}")
     check_collection_seed(seed, n_episodes, max_attempts)
     task = get_task(env_id)
+    check_scripted_source(env_id, source)
     config = _CollectionConfig(
         env_id=env_id,
         task=task,
         seed=seed,
-        policy=policy if policy is not None else expert_policy_spec(env_id),
+        policy=policy if policy is not None else expert_policy_spec(env_id, source),
         max_steps=max_steps,
         env_kwargs={**task.demos.env_kwargs, **(env_kwargs or {})},
+        source=source,
     )
     root = Path(root) if root is not None else default_dataset_root()
-    name = name if name is not None else dataset_name(env_id, EXPERT_SOURCE)
+    name = name if name is not None else dataset_name(env_id, source)
     dest, staging = root / name, root / f"{name}{STAGING_SUFFIX}"
     max_attempts = max_attempts if max_attempts is not None else default_max_attempts(n_episodes)
 
@@ -476,7 +520,7 @@ def _consolidate(
     seeds = [attempt_seed(config.seed, a.index) for a in prefix]
     metadata = {
         "env_id": config.env_id,
-        "source": EXPERT_SOURCE,
+        "source": config.source,
         "expert": config.policy.name,
         "expert_version": config.policy.version,
         "seed": config.seed,

@@ -12,9 +12,9 @@ from torchrl.data.replay_buffers import ImmutableDatasetWriter, TensorStorage
 
 from kan_policy.envs.dataset_catalog import (
     DATASET_PREFIX,
-    EXPERT_SOURCE,
     default_dataset_root,
     parse_dataset_name,
+    scripted_sources,
 )
 from kan_policy.envs.demo_collection import collect_demos, collect_demos_command, expert_policy_spec
 from kan_policy.envs.demo_dataset import read_dataset
@@ -33,8 +33,10 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
         dataset_id: Dataset name ``"<task dataset_name>_<source>"``.
         batch_size: Default number of elements per ``sample()``.
         root: Folder holding the datasets; default :func:`default_dataset_root`.
-        generate: If the dataset is missing and this is True, collect it with the scripted expert
-            (expert datasets only); if False, raise ``FileNotFoundError`` with the command to run.
+        generate: If the dataset is missing and this is True, collect it with its source's
+            scripted expert (scripted sources only: ``"expert"``, e.g. ``"mh"``); if False, raise
+            ``FileNotFoundError`` with the command to run (or, for an imported source, how to
+            import it).
         generate_episodes: Successful episodes to collect when generating.
         generate_seed: Collection seed when generating.
         generate_workers: Worker processes when generating.
@@ -94,24 +96,22 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
             env_id, source = parse_dataset_name(self.dataset_id)
         except ValueError as err:
             return f"{head} {err}"
-        if source != EXPERT_SOURCE:
+        if source not in scripted_sources(env_id):
             return f"{head} {get_task(env_id).demos.importers[source]}"
-        command = collect_demos_command(env_id, episodes, seed, self.root)
+        command = collect_demos_command(env_id, episodes, seed, self.root, source)
         return f"{head} Generate it with:\n  {command}\nor pass generate=True."
 
     def _warn_if_stale(self) -> None:
-        """Warns when an expert dataset was collected by another version of the expert."""
-        if self.metadata.get("source") != EXPERT_SOURCE:
-            return
-        env_id = self.metadata["env_id"]
+        """Warns when a scripted dataset was collected by another version of its expert."""
+        env_id, source = self.metadata.get("env_id"), self.metadata.get("source")
         try:
-            expert = expert_policy_spec(env_id)
-        except ValueError:  # data of an unregistered env, or of a task without an expert
+            expert = expert_policy_spec(env_id, source)
+        except ValueError:  # imported data, an unregistered env, or a task without that expert
             return
         stored, current = self.metadata.get("expert_version"), expert.version
         if self.metadata.get("expert") == expert.name and stored != current:
             command = collect_demos_command(
-                env_id, self.metadata["n_episodes"], self.metadata["seed"], self.root
+                env_id, self.metadata["n_episodes"], self.metadata["seed"], self.root, source
             )
             warnings.warn(
                 f"{self.data_path} was collected by expert version {stored!r}; the current "
@@ -122,6 +122,6 @@ class KPDemoExperienceReplay(BaseDatasetExperienceReplay):
 
     def _generate(self, episodes: int, seed: int, workers: int) -> None:
         env_id, source = parse_dataset_name(self.dataset_id)
-        if source != EXPERT_SOURCE:
+        if source not in scripted_sources(env_id):
             raise FileNotFoundError(self._missing_message(episodes, seed))
-        collect_demos(env_id, episodes, seed=seed, root=self.root, workers=workers)
+        collect_demos(env_id, episodes, seed=seed, source=source, root=self.root, workers=workers)

@@ -90,15 +90,24 @@ class EpisodeOutcome:
 #: ``outcome(info)`` with ``info[key]`` the ``(T, *shape)`` values after each step of one episode.
 OutcomeRule = Callable[[Mapping[str, np.ndarray]], EpisodeOutcome]
 
+#: Source name of the demonstrations of a task's default scripted expert (``DemoSource.expert``).
+EXPERT_SOURCE = "expert"
+
 
 @dataclass(frozen=True)
 class DemoSource:
     """Where a task's demonstrations come from.
 
+    A dataset's source is ``"expert"`` (:data:`EXPERT_SOURCE`: the default expert's), one of
+    ``scripted`` (other scripted experts, e.g. robomimic's ``"mh"``) or one of ``importers``;
+    the three sets of names are disjoint.
+
     Attributes:
         expert: The scripted expert, ``"module:attribute"`` or the object: a picklable callable
             ``expert(seed) -> DemoPolicy`` (a class works) with a ``VERSION`` string; ``None``
             if the task has none.
+        scripted: Further scripted experts: source name (e.g. ``"mh"``) -> an expert as
+            ``expert``; collected like it (``collect_demos(..., source=name)``).
         importers: Dataset source name (e.g. ``"human"``) -> how to import it (shown in the
             message when such a dataset is missing).
         env_kwargs: ``gym.make`` keyword arguments of the env the expert's demonstrations are
@@ -107,19 +116,37 @@ class DemoSource:
         exporters: Public file format name (e.g. ``"robomimic-hdf5"``) -> ``"module:function"``
             or the callable ``export(dataset_dir, out, *, overwrite) -> Path`` writing one of
             the task's ``kp:`` datasets in that format (``kan-policy export``).
+        episodes: Source name -> its dataset size (e.g. robomimic's 300 ``mh`` demos): the
+            recipes' ``data.episodes`` and ``kan-policy collect``'s default for that source; a
+            source not listed has the task's ``training_defaults["data.episodes"]``.
     """
 
     expert: str | Callable[..., Any] | None = None
+    scripted: Mapping[str, str | Callable[..., Any]] = field(default_factory=dict)
     importers: Mapping[str, str] = field(default_factory=dict)
     env_kwargs: Mapping[str, Any] = field(default_factory=dict)
     exporters: Mapping[str, str | Callable[..., Any]] = field(default_factory=dict)
+    episodes: Mapping[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "importers", dict(self.importers))
-        object.__setattr__(self, "env_kwargs", dict(self.env_kwargs))
-        object.__setattr__(self, "exporters", dict(self.exporters))
-        if "expert" in self.importers:
-            raise ValueError("DemoSource.importers: 'expert' is the scripted expert's source name")
+        for name in ("scripted", "importers", "env_kwargs", "exporters", "episodes"):
+            object.__setattr__(self, name, dict(getattr(self, name)))
+        for kind in ("scripted", "importers"):
+            if EXPERT_SOURCE in getattr(self, kind):
+                raise ValueError(
+                    f"DemoSource.{kind}: {EXPERT_SOURCE!r} is the source name of DemoSource.expert"
+                )
+            for name in getattr(self, kind):
+                _check_name(f"DemoSource.{kind} source name", name)
+        both = sorted(set(self.scripted) & set(self.importers))
+        if both:
+            raise ValueError(f"DemoSource: sources {both} are both scripted and imported")
+        sources = (EXPERT_SOURCE, *self.scripted, *self.importers)
+        for name, count in self.episodes.items():
+            if name not in sources:
+                raise ValueError(f"DemoSource.episodes: {name!r} is not one of {sources}")
+            if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+                raise ValueError(f"DemoSource.episodes[{name!r}]: an int >= 1, not {count!r}")
 
 
 @dataclass(frozen=True)

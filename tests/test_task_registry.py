@@ -7,9 +7,14 @@ import numpy as np
 import pytest
 
 from kan_policy.envs import get_task, registered_tasks
-from kan_policy.envs.dataset_catalog import dataset_name, parse_dataset_name
+from kan_policy.envs.dataset_catalog import (
+    dataset_name,
+    dataset_sources,
+    parse_dataset_name,
+    scripted_sources,
+)
 from kan_policy.envs.demo_collection import collect_demos, expert_policy_spec
-from kan_policy.envs.task_registry import flatten_observation, resolve
+from kan_policy.envs.task_registry import DemoSource, flatten_observation, resolve
 
 
 @pytest.mark.parametrize("env_id", registered_tasks())
@@ -89,6 +94,32 @@ def test_unregistered_ids_name_the_registered_ones(call):
 def test_bad_specs_are_refused(change, message):
     with pytest.raises(ValueError, match=message):
         dataclasses.replace(get_task("KP/PushT-v0"), **change)
+
+
+@pytest.mark.parametrize(
+    ("sources", "message"),
+    [
+        ({"scripted": {"expert": "m:E"}}, "'expert' is the source name of DemoSource.expert"),
+        ({"importers": {"expert": "how"}}, "'expert' is the source name of DemoSource.expert"),
+        ({"scripted": {"mh": "m:E"}, "importers": {"mh": "how"}}, "both scripted and imported"),
+        ({"scripted": {"m h": "m:E"}}, "identifier-like"),
+        ({"episodes": {"mh": 300}}, "not one of"),
+        ({"scripted": {"mh": "m:E"}, "episodes": {"mh": 0}}, "an int >= 1"),
+    ],
+)
+def test_bad_demo_sources_are_refused(sources, message):
+    with pytest.raises(ValueError, match=message):
+        DemoSource(**sources)
+
+
+def test_every_source_has_its_own_dataset_name():
+    for env_id in registered_tasks():
+        sources = dataset_sources(env_id)
+        assert sources[: 1 + len(get_task(env_id).demos.scripted)] == scripted_sources(env_id)
+        for source in sources:
+            assert parse_dataset_name(dataset_name(env_id, source)) == (env_id, source)
+    with pytest.raises(ValueError, match="must be one of"):
+        dataset_name("KP/Lift-v0", "ph")  # robomimic's ph is the "expert" source
 
 
 def test_a_registered_id_is_not_replaced_silently():

@@ -7,8 +7,10 @@ misspelled override such as ``train.stpes=10`` fails before any work starts. Sem
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from dataclasses import MISSING, dataclass, field, fields
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -19,9 +21,11 @@ from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.variants import get_variant
+from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_sources
 from kan_policy.envs.demo_collection import check_collection_seed
+from kan_policy.envs.demo_dataset import METADATA_FILE
 from kan_policy.envs.seeding import check_seed_range
-from kan_policy.envs.task_registry import default_task_id, get_task
+from kan_policy.envs.task_registry import TaskSpec, default_task_id, get_task
 
 
 @dataclass
@@ -86,8 +90,13 @@ FAMILY_POLICY_KEYS = {
 
 @dataclass
 class DataConfig:
-    """Demonstrations: the ``kp:`` TorchRL dataset of the env's scripted expert."""
+    """Demonstrations: the ``kp:`` TorchRL dataset ``<task>_<source>`` (or the one at ``path``)."""
 
+    # "expert" (the task's scripted expert; robomimic's ph), another scripted source of the task
+    # (robomimic: "mh"; generated when missing) or an importer's (imported beforehand).
+    source: str = EXPERT_SOURCE
+    # A kp: dataset folder (made for `env`) to train on instead; never generated.
+    path: str = ""
     root: str = ""  # "" -> $KAN_POLICY_DATA_ROOT or ~/.cache/kan_policy/datasets
     episodes: int = 600  # demonstrations to generate when missing (DP has 206 human ones)
     generate: bool = True  # generate missing demonstrations instead of failing
@@ -192,7 +201,7 @@ def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
     task = get_task(cfg.env)
     given_keys = {item.partition("=")[0].lstrip("+~") for item in given}
     schema = OmegaConf.structured(OfflineConfig)
-    for key, value in task.training_defaults.items():
+    for key, value in _task_defaults(task, cfg.data.source).items():
         if OmegaConf.select(schema, key, default=_MISSING_KEY) is _MISSING_KEY:
             raise ValueError(
                 f"task {task.env_id!r}: training_defaults key {key!r} is not a recipe key"
@@ -201,9 +210,21 @@ def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
             OmegaConf.update(cfg, key, value, merge=False)
 
 
-def task_demo_count(env_id: str) -> int:
-    """The recipes' ``data.episodes`` for ``env_id`` (its task's default, else the schema's)."""
-    return get_task(env_id).training_defaults.get("data.episodes", DataConfig.episodes)
+def task_demo_count(env_id: str, source: str = EXPERT_SOURCE) -> int:
+    """The recipes' ``data.episodes`` for ``env_id`` and a data source.
+
+    The source's size (:attr:`DemoSource.episodes`), else the task's default, else the schema's.
+    """
+    defaults = _task_defaults(get_task(env_id), source)
+    return defaults.get("data.episodes", DataConfig.episodes)
+
+
+def _task_defaults(task: TaskSpec, source: str) -> dict[str, Any]:
+    """The task's training defaults, with the dataset size of ``source`` if it has its own."""
+    defaults = dict(task.training_defaults)
+    if source in task.demos.episodes:
+        defaults["data.episodes"] = task.demos.episodes[source]
+    return defaults
 
 
 def register_schema() -> None:
@@ -231,6 +252,7 @@ def validate(cfg: Any) -> None:
         family = get_variant(cfg.model.name).policy_type
     except ValueError as error:
         raise ValueError(f"model.name: {error}") from None
+    check_data_source(cfg.data.source, cfg.data.path, cfg.env)
     optional_positive = {"eval.episodes": cfg.eval.episodes, "eval.max_steps": cfg.eval.max_steps}
     for key, value in optional_positive.items():
         if value is not None and value < 1:
@@ -293,6 +315,33 @@ def validate(cfg: Any) -> None:
     check_device(cfg.device, "device")
     check_no_other_family_settings(cfg, family)
     check_policy_settings(cfg, family)
+
+
+def check_data_source(source: str, path: str, env_id: str) -> None:
+    """``data.source`` must be a source of the task; ``data.path`` a dataset folder of it.
+
+    Raises:
+        ValueError: Listing the task's sources, or saying what the folder lacks or holds.
+    """
+    sources = dataset_sources(env_id)
+    if source not in sources:
+        raise ValueError(f"data.source={source!r} is not a source of {env_id}: one of {sources}")
+    if not path:
+        return
+    if source != DataConfig.source:
+        raise ValueError(
+            f"data.path names the dataset itself: leave data.source at {DataConfig.source!r} "
+            f"(got {source!r})"
+        )
+    metadata_file = Path(path).expanduser() / METADATA_FILE
+    if not metadata_file.is_file():
+        how = " ".join(get_task(env_id).demos.importers.values())
+        raise ValueError(
+            f"data.path={path!r} is not a kp: dataset folder (no {METADATA_FILE}). {how}".strip()
+        )
+    stored = json.loads(metadata_file.read_text()).get("env_id")
+    if stored != env_id:
+        raise ValueError(f"data.path={path!r} holds a dataset of {stored!r}, not of env={env_id}")
 
 
 def check_no_other_family_settings(cfg: Any, family: str) -> None:

@@ -27,9 +27,9 @@ from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.policy_types import get_policy_type
 from kan_policy.agents.training.assembly import TrainingSettings
-from kan_policy.agents.training.config_schema import FAMILY_SECTIONS
+from kan_policy.agents.training.config_schema import FAMILY_SECTIONS, DataConfig
 from kan_policy.agents.variants import get_variant
-from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets
+from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets, scripted_sources
 from kan_policy.envs.demo_collection import collect_demos_command
 from kan_policy.envs.task_registry import get_task
 
@@ -68,27 +68,33 @@ def resolve_run_dir(cfg: DictConfig) -> Path:
 
 
 def make_demonstrations(cfg: DictConfig) -> tuple[TensorDict, dict[str, Any]]:
-    """Load (generating if allowed and missing) the scripted-expert demonstrations of ``cfg.env``.
+    """Load the demonstrations of ``cfg.env``: ``data.path``'s, or ``<task>_<data.source>``.
+
+    The latter is generated if allowed, missing and of a scripted source.
 
     Returns:
         ``(rows [N] with observation/action/episode, dataset metadata)``.
     """
     register_kp_datasets()  # the "kp:" prefix of load_dataset (kan_policy.envs does not do it)
-    dataset = load_dataset(
-        f"kp:{dataset_name(cfg.env)}",
-        root=cfg.data.root or None,
-        generate=cfg.data.generate,
-        generate_episodes=cfg.data.episodes,
-        generate_seed=cfg.data.collect_seed,
-        generate_workers=cfg.data.workers,
-    )
-    check_demonstrations_match(dataset.metadata, cfg, dataset.data_path)
+    if cfg.data.path:  # a folder the user names: loaded as it is
+        folder = Path(cfg.data.path).expanduser()
+        dataset = load_dataset(f"kp:{folder.name}", root=folder.parent)
+    else:
+        dataset = load_dataset(
+            f"kp:{dataset_name(cfg.env, cfg.data.source)}",
+            root=cfg.data.root or None,
+            generate=cfg.data.generate,
+            generate_episodes=cfg.data.episodes,
+            generate_seed=cfg.data.collect_seed,
+            generate_workers=cfg.data.workers,
+        )
+        check_demonstrations_match(dataset.metadata, cfg, dataset.data_path)
     rows = dataset[:].select("observation", "action", "episode")
     return rows, dataset.metadata
 
 
 def check_demonstrations_match(metadata: dict[str, Any], cfg: DictConfig, path: Path) -> None:
-    """An expert dataset found on disk must be the one ``data.episodes``/``collect_seed`` name.
+    """A collected dataset found on disk must be the one ``data.episodes``/``collect_seed`` name.
 
     Otherwise a run would silently train on, and report, other data than its config says (e.g.
     100 demos left from an earlier collection when the config asks for 200).
@@ -96,17 +102,20 @@ def check_demonstrations_match(metadata: dict[str, Any], cfg: DictConfig, path: 
     Raises:
         ValueError: With the two ways out: the matching overrides, or the regeneration command.
     """
-    if metadata.get("source") != "expert" or "seed" not in metadata:
+    source = metadata.get("source")
+    if source not in scripted_sources(cfg.env) or "seed" not in metadata:
         return  # imported or hand-made data: the collection settings do not describe it
     found = (int(metadata["n_episodes"]), int(metadata["seed"]))
     if found == (cfg.data.episodes, cfg.data.collect_seed):
         return
     episodes, seed = found
-    command = collect_demos_command(cfg.env, cfg.data.episodes, cfg.data.collect_seed, path.parent)
+    command = collect_demos_command(
+        cfg.env, cfg.data.episodes, cfg.data.collect_seed, path.parent, source
+    )
     raise ValueError(
-        f"{path} holds {episodes} expert episodes collected with seed {seed}, but the config asks "
-        f"for data.episodes={cfg.data.episodes} data.collect_seed={cfg.data.collect_seed}. Train "
-        f"on it with data.episodes={episodes} data.collect_seed={seed} "
+        f"{path} holds {episodes} {source} episodes collected with seed {seed}, but the config "
+        f"asks for data.episodes={cfg.data.episodes} data.collect_seed={cfg.data.collect_seed}. "
+        f"Train on it with data.episodes={episodes} data.collect_seed={seed} "
         "(data.max_train_episodes=K uses its first K episodes), or regenerate it with:\n"
         f"  {command} --overwrite"
     )
@@ -272,6 +281,9 @@ def run_identity(cfg: DictConfig) -> dict[str, Any]:
     container = OmegaConf.to_container(cfg, resolve=True)
     for volatile in ("resume", "run_dir", "threads", "processes", "device"):
         container.pop(volatile, None)
+    for later in ("source", "path"):  # added to the schema later: runs from before still resume
+        if container["data"][later] == getattr(DataConfig, later):
+            container["data"].pop(later)
     container["train"].pop("progress_bar", None)
     family = get_variant(cfg.model.name).policy_type
     for other, section in FAMILY_SECTIONS.items():  # another family's settings do not matter

@@ -5,7 +5,8 @@ waypoints computed from the object's true pose (`kan_policy.envs.robomimic.waypo
 until the end effector is within tolerance before it descends to grasp and before it places,
 and per-episode variation drawn from the expert's seed: every segment's duration x U(0.85,
 1.15) and the approach heights. Unlike human teleoperation the motion has no hesitation, no
-re-grasps and no path noise beyond the controller's own lag; the experts see poses that the
+re-grasps and no path noise beyond the controller's own lag (the ``mh`` experts of
+:mod:`~kan_policy.envs.robomimic.mh_expert` add them to these plans); the experts see poses that the
 policy's observation also contains (object pose, end-effector pose), so the data is learnable.
 
 Use: ``expert = CanExpert(seed); expert.reset(env); action = expert.act(obs, env)`` on a

@@ -192,6 +192,10 @@ def robomimic_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
 #: Diffusion Policy's low-dim robomimic runs execute 8 of 16 actions; robomimic's ph datasets hold
 #: 200 demonstrations per task.
 TRAINING_DEFAULTS = {"policy.n_action_steps": 8, "data.episodes": 200}
+#: The scripted source imitating robomimic's multi-human data (`mh_expert`); robomimic's ph is the
+#: registry's default ``"expert"`` source (datasets ``<task>_expert``).
+MH_SOURCE = "mh"
+MH_EPISODES = 300  # robomimic's mh datasets: 300 demonstrations per task (6 operators x 50)
 
 
 def eef_shape(task: RobomimicTask) -> tuple[int, ...]:
@@ -199,7 +203,7 @@ def eef_shape(task: RobomimicTask) -> tuple[int, ...]:
     return (3,) if task.arms == 1 else (task.arms, 3)
 
 
-def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
+def _spec(task: RobomimicTask, expert: str | None, mh_expert: str | None = None) -> TaskSpec:
     arm_units = [unit for _, unit in ARM_KEYS.values()] * task.arms
     units = {OBJECT_KEY: "m, quaternion", **dict(zip(task.robot_keys, arm_units, strict=True))}
     # One arm keeps the unprefixed names; two arms' entries are named robot<i>_<entry>.
@@ -235,6 +239,8 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
         min_speed=0.01,
         demos=DemoSource(
             expert=expert,
+            scripted={MH_SOURCE: mh_expert} if mh_expert else {},
+            episodes={MH_SOURCE: MH_EPISODES} if mh_expert else {},
             importers={
                 "robomimic": "Import a robomimic HDF5 file (low-dim obs) with kan_policy.envs."
                 "robomimic.hdf5_io.import_robomimic_hdf5(path, root=...)."
@@ -246,19 +252,19 @@ def _spec(task: RobomimicTask, expert: str | None) -> TaskSpec:
     )
 
 
-LIFT_TASK = register_task(_spec(LIFT, "kan_policy.envs.robomimic.expert:LiftExpert"))
-CAN_TASK = register_task(_spec(CAN, "kan_policy.envs.robomimic.expert:CanExpert"))
-SQUARE_TASK = register_task(_spec(SQUARE, "kan_policy.envs.robomimic.expert:SquareExpert"))
+def _experts(name: str) -> tuple[str, str]:
+    """The ph and mh experts of a task (``"Lift"`` -> ``LiftExpert``, ``LiftMHExpert``)."""
+    package = "kan_policy.envs.robomimic"
+    return f"{package}.expert:{name}Expert", f"{package}.mh_expert:{name}MHExpert"
+
+
+LIFT_TASK = register_task(_spec(LIFT, *_experts("Lift")))
+CAN_TASK = register_task(_spec(CAN, *_experts("Can")))
+SQUARE_TASK = register_task(_spec(SQUARE, *_experts("Square")))
 # No scripted experts yet: their demonstrations come from robomimic's HDF5 files.
 TRANSPORT_TASK = register_task(_spec(TRANSPORT, None))
 TOOL_HANG_TASK = register_task(_spec(TOOL_HANG, None))
 # The same experts emit absolute target poses in an absolute-action env.
-LIFT_ABS_TASK = register_task(
-    _spec(ABS_TASKS[LIFT.env_name], "kan_policy.envs.robomimic.expert:LiftExpert")
-)
-CAN_ABS_TASK = register_task(
-    _spec(ABS_TASKS[CAN.env_name], "kan_policy.envs.robomimic.expert:CanExpert")
-)
-SQUARE_ABS_TASK = register_task(
-    _spec(ABS_TASKS[SQUARE.env_name], "kan_policy.envs.robomimic.expert:SquareExpert")
-)
+LIFT_ABS_TASK = register_task(_spec(ABS_TASKS[LIFT.env_name], *_experts("Lift")))
+CAN_ABS_TASK = register_task(_spec(ABS_TASKS[CAN.env_name], *_experts("Can")))
+SQUARE_ABS_TASK = register_task(_spec(ABS_TASKS[SQUARE.env_name], *_experts("Square")))

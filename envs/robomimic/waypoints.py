@@ -2,8 +2,9 @@
 
 An expert is a list of :class:`Phase` s. Each phase moves a reference pose from where the
 previous phase's reference ended to the phase's target pose along a minimum-jerk profile
-(position) and a slerp with the same profile (orientation), then holds the target until the
-end effector is within the phase's tolerance (or a wait limit passes). Targets are computed
+(position, plus the phase's optional smooth path offset) and a slerp with the same profile
+(orientation), then holds the target for the phase's hold time and until the end effector is
+within the phase's tolerance (or a wait limit passes). Targets are computed
 from privileged simulator state each step (so a nudged object is followed) unless the phase
 freezes its target when it starts. The action drives robosuite's OSC_POSE delta controller
 towards the reference one step ahead; for an absolute-input OSC it is the goal pose that delta
@@ -44,6 +45,11 @@ class Phase:
             None: go on when the segment ends.
         freeze: Compute the target once when the phase starts (e.g. lifting an object that
             moves with the gripper).
+        hold: Time (s) the target is held after the segment before the tolerance wait (a
+            pause).
+        path_offset: ``offset(tau) -> (3,) m`` added to the reference position at normalised
+            segment time ``tau`` (0 at the segment's start, 1 at its end, > 1 while holding or
+            waiting); None: the straight minimum-jerk path.
     """
 
     name: str
@@ -52,6 +58,8 @@ class Phase:
     gripper: float
     tolerance: float | None = None
     freeze: bool = False
+    hold: float = 0.0
+    path_offset: Callable[[float], np.ndarray] | None = None
 
 
 def minimum_jerk(tau: float) -> float:
@@ -134,9 +142,9 @@ class WaypointTracker:
         target = self._target(env)
         phase = self.phase
         elapsed = self._step * CONTROL_DT
-        if elapsed >= phase.duration and self.index < len(self.phases) - 1:
+        if elapsed >= phase.duration + phase.hold and self.index < len(self.phases) - 1:
             error = float(np.linalg.norm(target[0] - eef_pos))
-            waited = elapsed - phase.duration
+            waited = elapsed - phase.duration - phase.hold
             if phase.tolerance is None or error <= phase.tolerance or waited >= MAX_WAIT:
                 self._start, self._frozen, self._step = target, None, 0
                 self.index += 1
@@ -164,8 +172,11 @@ class WaypointTracker:
         self, target: tuple[np.ndarray, Rotation], elapsed: float
     ) -> tuple[np.ndarray, Rotation]:
         assert self._start is not None
-        progress = minimum_jerk(elapsed / max(self.phase.duration, CONTROL_DT))
+        tau = elapsed / max(self.phase.duration, CONTROL_DT)
+        progress = minimum_jerk(tau)
         start_pos, start_rot = self._start
         position = start_pos + progress * (target[0] - start_pos)
+        if self.phase.path_offset is not None:
+            position = position + self.phase.path_offset(tau)
         rotations = Rotation.concatenate([start_rot, target[1]])
         return position, Slerp([0.0, 1.0], rotations)(progress)
