@@ -278,6 +278,18 @@ def test_same_seed_same_trajectory_whatever_ran_before(lift):
     assert not np.array_equal(other[0][0], first[0][0])
 
 
+def test_a_new_env_gives_the_same_trajectory_whatever_the_global_rng(lift):
+    # robosuite draws Lift's cube size when the env is made: another process must see it too.
+    actions = np.random.default_rng(2).uniform(-1, 1, (5, 7))
+    np.random.seed(987)
+    other = gym.make("KP/Lift-v0")
+    try:
+        for a, b in zip(_rollout(lift, actions, seed=3), _rollout(other, actions, seed=3)):
+            np.testing.assert_array_equal(a, b)
+    finally:
+        other.close()
+
+
 def test_reset_leaves_the_global_numpy_rng_alone(lift):
     np.random.seed(123)
     expected = np.random.random()

@@ -36,6 +36,9 @@ NORMALISED_LOW, NORMALISED_HIGH = -1.0, 1.0
 #: rad: the bound of each axis-angle entry of an absolute action (see `absolute_action_bounds`).
 ROTVEC_BOUND = 2.0 * np.pi
 _ROBOSUITE_LOGGER = "robosuite_logs"
+#: NumPy global seed the MJCF model is built under: robosuite draws object sizes (Lift's cube)
+#: when the env is made, so without it two envs of one task differ whatever the reset seed.
+MODEL_BUILD_SEED = 0
 # Printed by `import robosuite`: optional packages this suite does not use, and the optional
 # private macro file (shared/docs/environments.md §5: harmless).
 _IMPORT_NOTICES = (
@@ -314,7 +317,9 @@ class RobomimicEnv(gym.Env, EzPickle):
     `reset()` without a seed draws one from `self.np_random`. `options={"state": sim_state}`
     first resets (with `seed`, if given), then sets that flattened MuJoCo state (an
     `info["sim_state"]` of the same task). Seeds outside ``[0, 2**32)`` raise `ValueError`. The
-    MJCF model is built once per env (`hard_reset=False`).
+    MJCF model is built once per env (`hard_reset=False`), under NumPy's global RNG seeded with
+    `MODEL_BUILD_SEED`: the sizes robosuite draws at construction (Lift's cube) are the same in
+    every env of a task, so a reset seed gives the same state in any process.
 
     ## Episode End
     ### Termination
@@ -347,7 +352,9 @@ class RobomimicEnv(gym.Env, EzPickle):
       Transport and Tool Hang were added later as v0 too (new ids; Lift, Can and Square are
       unchanged). The absolute-action ids `KP/LiftAbs-v0`, `KP/CanAbs-v0` and
       `KP/SquareAbs-v0` (`action_mode="absolute"`) were added later as v0 too (new ids; the
-      delta ids are unchanged).
+      delta ids are unchanged). Fixed in v0 (2026-12-21): the model is built under
+      `MODEL_BUILD_SEED`; before, Lift's cube size varied between env instances (not between
+      resets), so a reset seed gave slightly different states in different processes.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": CONTROL_FREQ}
@@ -388,9 +395,12 @@ class RobomimicEnv(gym.Env, EzPickle):
                 for k, d in self.task.key_dims.items()
             }
         )
-        self.robosuite_env = make_robosuite_env(
-            **robosuite_kwargs(env_name, offscreen=render_mode is not None, action_mode=action_mode)
-        )
+        with _global_numpy_seed(MODEL_BUILD_SEED):
+            self.robosuite_env = make_robosuite_env(
+                **robosuite_kwargs(
+                    env_name, offscreen=render_mode is not None, action_mode=action_mode
+                )
+            )
         if camera not in self.robosuite_env.sim.model.camera_names:
             names = list(self.robosuite_env.sim.model.camera_names)
             self.robosuite_env.close()
