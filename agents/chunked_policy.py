@@ -23,7 +23,9 @@ class ChunkedPolicyConfig(Protocol):
     Attributes:
         variant: Variant name (``kan_policy.agents.variants``), e.g. ``"kp_c"``.
         obs_dim: Observation size Do of one frame.
-        action_dim: Action size A.
+        action_dim: Action size A of the model (behind an
+            :class:`~kan_policy.agents.action_codec_policy.ActionCodecPolicy`, the codec's
+            ``model_dim``; the env's is then ``env_action_dim``).
         horizon: Predicted chunk length H (steps at the control rate).
         n_obs_steps: Observation history To.
         n_action_steps: Executed actions Ta per prediction: ``a[To-1 : To-1+Ta]``.

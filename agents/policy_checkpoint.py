@@ -6,7 +6,10 @@ tensors stored as TensorDict memmaps and read without unpickling) holding one co
 normalizer included), and manifest metadata ``kan_policy`` with the policy type, its config and
 provenance (step, training seed, env id). Loading rebuilds the policy through the policy-type
 registry (:mod:`~kan_policy.agents.policy_types`); snapshots written before the type was recorded
-are diffusion policies.
+are diffusion policies. A policy whose model acts in another action representation
+(:class:`~kan_policy.agents.action_codec_policy.ActionCodecPolicy`) is stored as its model plus
+the codec (``action_codec`` in the metadata) and loads behind it again, emitting env actions;
+snapshots without the entry act in env actions (identity).
 Every file's size and SHA-256 are recorded and checked on load
 (:mod:`~kan_policy.agents.checkpoint_integrity`), and non-finite weights are refused, so a
 corrupt snapshot raises ``ValueError`` naming it instead of loading zeros or NaN.
@@ -22,6 +25,8 @@ from typing import Any
 import torch
 from torchrl.checkpoint import Checkpoint, CheckpointError
 
+from kan_policy.agents.action_codec import codec_from_dict
+from kan_policy.agents.action_codec_policy import split_action_codec, with_action_codec
 from kan_policy.agents.checkpoint_integrity import VerifiedCheckpoint
 from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.policy_types import get_policy_type
@@ -37,23 +42,26 @@ def save_policy_snapshot(
     """Write ``policy`` (use the EMA copy for evaluation) as a self-contained snapshot.
 
     Args:
-        policy: The policy to save; its config is stored in the manifest.
+        policy: The policy to save; its config (the model's, behind an action codec) and its
+            action codec are stored in the manifest.
         path: Destination file (conventionally ``*.ckpt``); replaced atomically if present.
         info: Extra JSON-compatible provenance (e.g. ``{"step": 5000, "train_seed": 0}``).
 
     Returns:
         The written path.
     """
+    model, codec = split_action_codec(policy)
     metadata = {
         _METADATA_KEY: {
             "format_version": SNAPSHOT_FORMAT_VERSION,
-            "policy_type": policy.POLICY_TYPE,
-            "policy_config": policy.config.to_dict(),
+            "policy_type": model.POLICY_TYPE,
+            "policy_config": model.config.to_dict(),
+            "action_codec": codec.to_dict(),
             "info": dict(info or {}),
         }
     }
     path = Path(path)
-    return VerifiedCheckpoint(format="archive", policy=policy).save(path, metadata=metadata)
+    return VerifiedCheckpoint(format="archive", policy=model).save(path, metadata=metadata)
 
 
 def read_snapshot_metadata(path: str | Path) -> dict[str, Any]:
@@ -94,12 +102,13 @@ def load_policy_snapshot(
         map_location: Device for the tensors.
 
     Returns:
-        ``(policy in eval mode, metadata)``.
+        ``(policy in eval mode, metadata)``; the policy emits env actions (behind the stored
+        action codec, if any: ``policy.config`` is then its model's).
 
     Raises:
         ValueError: Wrong file, an unregistered policy type, another env or variant, a corrupted
-            payload (truncated or altered files, a broken archive) or non-finite weights; the
-            message names ``path``.
+            payload (truncated or altered files, a broken archive), non-finite weights or an
+            action codec that does not fit the config; the message names ``path``.
     """
     metadata = read_snapshot_metadata(path)
     try:
@@ -127,4 +136,9 @@ def load_policy_snapshot(
         )
     if map_location is not None:
         policy.to(map_location)
+    if "action_codec" in metadata:
+        try:
+            policy = with_action_codec(policy, codec_from_dict(metadata["action_codec"]))
+        except ValueError as error:
+            raise ValueError(f"{path}: {error}") from None
     return policy.eval(), metadata

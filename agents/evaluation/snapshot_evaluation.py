@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from kan_policy.agents.action_codec_policy import split_action_codec
 from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
@@ -263,10 +264,10 @@ def load_snapshot(
     except ValueError as err:
         raise ValueError(f"{path} was trained for env {env_id!r}: {err}") from None
     obs_dim, action_dim = task.obs_dim, task.action_dim
-    if (policy.config.obs_dim, policy.config.action_dim) != (obs_dim, action_dim):
+    sizes = (policy.config.obs_dim, split_action_codec(policy)[1].env_dim)  # env actions
+    if sizes != (obs_dim, action_dim):
         raise ValueError(
-            f"{path} has obs/action sizes ({policy.config.obs_dim}, {policy.config.action_dim}) "
-            f"but {env_id} has ({obs_dim}, {action_dim})"
+            f"{path} has obs/action sizes {sizes} but {env_id} has ({obs_dim}, {action_dim})"
         )
     if num_inference_steps is not None:
         policy.with_sampling_overrides(num_inference_steps=num_inference_steps)

@@ -17,6 +17,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
+from kan_policy.agents.action_codec import AXIS_ANGLE
 from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
@@ -56,6 +57,9 @@ class PolicyConfig:
     sampler: str = _DP_DEFAULTS["sampler"]
     # "sample" (x0) learns faster than DP's "epsilon" at the cpu budget; also "v_prediction".
     prediction_type: str = "sample"
+    # How the model represents the task's axis-angle action blocks (action_codec.
+    # ACTION_ROTATIONS): as the env takes them, or Diffusion Policy's 6-D for absolute poses.
+    action_rotation: str = AXIS_ANGLE
 
 
 @dataclass
@@ -378,16 +382,24 @@ def check_no_other_family_settings(cfg: Any, family: str) -> None:
 
 
 def check_policy_settings(cfg: Any, family: str) -> None:
-    """Build the run's policy config at the task's sizes, so its own checks run before any work.
+    """Build the run's action codec and policy config at the task's sizes before any work.
 
     Raises:
-        ValueError: The family config's message, prefixed with the variant and its family.
+        ValueError: ``policy.action_rotation`` the task's actions do not allow (e.g.
+            ``rotation_6d`` without axis-angle rotations), or the family config's message,
+            prefixed with the variant and its family.
     """
-    from kan_policy.agents.training.run_setup import make_policy_config  # (imports this module)
+    # (run_setup imports this module)
+    from kan_policy.agents.training.run_setup import make_action_codec, make_policy_config
 
-    task = get_task(cfg.env)
     try:
-        make_policy_config(cfg, task.obs_dim, task.action_dim)
+        codec = make_action_codec(cfg)
+    except ValueError as error:
+        raise ValueError(
+            f"policy.action_rotation={cfg.policy.action_rotation} for {cfg.env}: {error}"
+        ) from None
+    try:
+        make_policy_config(cfg, get_task(cfg.env).obs_dim, codec.model_dim)
     except ValueError as error:
         raise ValueError(f"model.name={cfg.model.name} ({family} policy): {error}") from None
 

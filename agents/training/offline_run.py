@@ -32,6 +32,7 @@ from kan_policy.agents.training.config_schema import check_batch_split, validate
 from kan_policy.agents.training.run_setup import (
     check_demonstrations,
     init_distributed,
+    make_action_codec,
     make_demonstrations,
     make_eval_env_factory,
     make_logger,
@@ -69,9 +70,11 @@ def run(cfg: DictConfig) -> dict | None:
         rows, metadata = make_demonstrations(cfg)
     check_demonstrations(rows, metadata, cfg.env)
 
-    # POLICY: normalizer fitted on every demonstration frame, as Diffusion Policy.
-    policy_config = make_policy_config(cfg, rows["observation"].shape[-1], rows["action"].shape[-1])
-    policy = make_policy(policy_config, rows, cfg.device)
+    # POLICY: normalizer fitted on every demonstration frame, as Diffusion Policy; the model acts
+    # in the codec's actions (policy.action_rotation), the policy in env actions.
+    codec = make_action_codec(cfg)
+    policy_config = make_policy_config(cfg, rows["observation"].shape[-1], codec.model_dim)
+    policy = make_policy(policy_config, rows, cfg.device, codec)
     variant = variant_label(cfg.model.name)
     if rank == 0:
         print(f"{variant} ({cfg.model.preset}): {count_parameters(policy):,} parameters")

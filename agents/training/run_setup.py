@@ -20,6 +20,8 @@ from torchrl.envs import EnvBase
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger
 
 import kan_policy.envs
+from kan_policy.agents.action_codec import ActionCodec, codec_for_layout
+from kan_policy.agents.action_codec_policy import with_action_codec
 from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.chunked_policy import ChunkedPolicy, ChunkedPolicyConfig
 from kan_policy.agents.evaluation.rollout import EnvFactory
@@ -27,7 +29,7 @@ from kan_policy.agents.ibc_config import IBCPolicyConfig
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.policy_types import get_policy_type
 from kan_policy.agents.training.assembly import TrainingSettings
-from kan_policy.agents.training.config_schema import FAMILY_SECTIONS, DataConfig
+from kan_policy.agents.training.config_schema import FAMILY_SECTIONS, DataConfig, PolicyConfig
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets, scripted_sources
 from kan_policy.envs.demo_collection import collect_demos_command
@@ -167,8 +169,23 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
 # ----------------------------------------------------------------------------- policy
 
 
+def make_action_codec(cfg: DictConfig) -> ActionCodec:
+    """The action representation ``policy.action_rotation`` gives for the task's action layout.
+
+    Raises:
+        ValueError: An unknown setting, or ``rotation_6d`` for a task without axis-angle actions.
+    """
+    return codec_for_layout(cfg.policy.action_rotation, get_task(cfg.env).action)
+
+
 def make_policy_config(cfg: DictConfig, obs_dim: int, action_dim: int) -> ChunkedPolicyConfig:
-    """The typed policy config of the run, built for the policy family of ``cfg.model.name``."""
+    """The typed policy config of the run, built for the policy family of ``cfg.model.name``.
+
+    Args:
+        cfg: The validated run config.
+        obs_dim: Observation size.
+        action_dim: The model's action size (:func:`make_action_codec`'s ``model_dim``).
+    """
     builders = {
         "diffusion": _diffusion_policy_config,
         "bet": _bet_policy_config,
@@ -236,9 +253,23 @@ def check_demonstrations(rows: TensorDict, metadata: dict[str, Any], env_id: str
         )
 
 
-def make_policy(config: ChunkedPolicyConfig, rows: TensorDict, device: str) -> ChunkedPolicy:
-    """Build the policy and fit its normalizer on all demonstration frames (as DP)."""
-    policy = get_policy_type(get_variant(config.variant).policy_type).instantiate(config)
+def make_policy(
+    config: ChunkedPolicyConfig,
+    rows: TensorDict,
+    device: str,
+    codec: ActionCodec | None = None,
+) -> ChunkedPolicy:
+    """Build the policy and fit its normalizer on all demonstration frames (as DP).
+
+    Args:
+        config: The model's config.
+        rows: Demonstration rows in env units.
+        device: Torch device of the policy.
+        codec: The model's action representation (``None``: env actions); the policy is then
+            an :class:`~kan_policy.agents.action_codec_policy.ActionCodecPolicy`.
+    """
+    model = get_policy_type(get_variant(config.variant).policy_type).instantiate(config)
+    policy = model if codec is None else with_action_codec(model, codec)
     policy.fit_normalizer(rows["observation"].float(), rows["action"].float())
     return policy.to(device)
 
@@ -281,9 +312,14 @@ def run_identity(cfg: DictConfig) -> dict[str, Any]:
     container = OmegaConf.to_container(cfg, resolve=True)
     for volatile in ("resume", "run_dir", "threads", "processes", "device"):
         container.pop(volatile, None)
-    for later in ("source", "path"):  # added to the schema later: runs from before still resume
-        if container["data"][later] == getattr(DataConfig, later):
-            container["data"].pop(later)
+    added_later = {
+        "data": (DataConfig, ("source", "path")),
+        "policy": (PolicyConfig, ("action_rotation",)),
+    }
+    for section, (schema, keys) in added_later.items():  # runs from before still resume
+        for later in keys:
+            if container[section][later] == getattr(schema, later):
+                container[section].pop(later)
     container["train"].pop("progress_bar", None)
     family = get_variant(cfg.model.name).policy_type
     for other, section in FAMILY_SECTIONS.items():  # another family's settings do not matter
