@@ -76,7 +76,7 @@ def test_dims_and_key_order_are_diffusion_policys(env_id):
     assert names == ["object", *arm_keys]
     max_steps = DP_MAX_STEPS.get(env_id, 400)
     assert (task.max_episode_steps, task.control_dt, task.length_unit) == (max_steps, 0.05, "m")
-    assert task.demos.expert is None or env_id not in NEW_IDS
+    assert (task.demos.expert is None) == (env_id == "KP/ToolHang-v0")
 
 
 def test_importing_the_suite_does_not_import_robosuite():

@@ -122,7 +122,7 @@ def test_mh_experts_are_registered_with_their_dataset_size():
         assert MH_SOURCE in dataset_sources(env_id)
         assert task.demos.scripted[MH_SOURCE].endswith("MHExpert")
         assert dataset_name(env_id, MH_SOURCE) == f"{task.dataset_name}_mh"
-    assert MH_SOURCE not in dataset_sources("KP/Transport-v0")  # no ph expert to compose
+    assert MH_SOURCE not in dataset_sources("KP/Transport-v0")  # a ph expert, no mh one yet
 
 
 # --- episodes in the simulator --------------------------------------------------------------------

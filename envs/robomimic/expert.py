@@ -57,9 +57,9 @@ def _heading(rotation: Rotation) -> float:
     return float(np.arctan2(x_axis[1], x_axis[0]))
 
 
-def _eef_pose(robosuite_env: Any) -> tuple[np.ndarray, Rotation]:
-    """Position (3,) m and orientation of the grip site."""
-    site = robosuite_env.robots[0].eef_site_id["right"]
+def _eef_pose(robosuite_env: Any, arm: int = 0) -> tuple[np.ndarray, Rotation]:
+    """Position (3,) m and orientation of arm ``arm``'s grip site."""
+    site = robosuite_env.robots[arm].eef_site_id["right"]
     data = robosuite_env.sim.data
     return np.array(data.site_xpos[site]), Rotation.from_matrix(data.site_xmat[site].reshape(3, 3))
 
@@ -232,9 +232,9 @@ def _pointing_down(rotation: Rotation) -> Rotation:
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle) * rotation
 
 
-def _closing_heading(robosuite_env: Any) -> float:
-    """Yaw (rad) of the line between the two finger pads (the fingers close along it)."""
-    gripper = robosuite_env.robots[0].gripper["right"]
+def _closing_heading(robosuite_env: Any, arm: int = 0) -> float:
+    """Yaw (rad) of the line between arm ``arm``'s finger pads (the fingers close along it)."""
+    gripper = robosuite_env.robots[arm].gripper["right"]
     sim = robosuite_env.sim
     pads = [
         sim.data.geom_xpos[sim.model.geom_name2id(gripper.important_geoms[name][0])]

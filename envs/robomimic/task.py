@@ -261,8 +261,10 @@ def _experts(name: str) -> tuple[str, str]:
 LIFT_TASK = register_task(_spec(LIFT, *_experts("Lift")))
 CAN_TASK = register_task(_spec(CAN, *_experts("Can")))
 SQUARE_TASK = register_task(_spec(SQUARE, *_experts("Square")))
-# No scripted experts yet: their demonstrations come from robomimic's HDF5 files.
-TRANSPORT_TASK = register_task(_spec(TRANSPORT, None))
+TRANSPORT_TASK = register_task(
+    _spec(TRANSPORT, "kan_policy.envs.robomimic.transport_expert:TransportExpert")
+)
+# No scripted expert yet: its demonstrations come from robomimic's HDF5 files.
 TOOL_HANG_TASK = register_task(_spec(TOOL_HANG, None))
 # The same experts emit absolute target poses in an absolute-action env.
 LIFT_ABS_TASK = register_task(_spec(ABS_TASKS[LIFT.env_name], *_experts("Lift")))

@@ -3,8 +3,9 @@
 An expert is a list of :class:`Phase` s. Each phase moves a reference pose from where the
 previous phase's reference ended to the phase's target pose along a minimum-jerk profile
 (position, plus the phase's optional smooth path offset) and a slerp with the same profile
-(orientation), then holds the target for the phase's hold time and until the end effector is
-within the phase's tolerance (or a wait limit passes). Targets are computed
+(orientation), then holds the target for the phase's hold time, until the end effector is
+within the phase's tolerance (or a wait limit passes) and until the phase's optional ready
+condition holds (e.g. another arm's progress). Targets are computed
 from privileged simulator state each step (so a nudged object is followed) unless the phase
 freezes its target when it starts. The action drives robosuite's OSC_POSE delta controller
 towards the reference one step ahead; for an absolute-input OSC it is the goal pose that delta
@@ -50,6 +51,8 @@ class Phase:
         path_offset: ``offset(tau) -> (3,) m`` added to the reference position at normalised
             segment time ``tau`` (0 at the segment's start, 1 at its end, > 1 while holding or
             waiting); None: the straight minimum-jerk path.
+        ready: ``ready(env) -> bool``: after the hold and the tolerance wait the target is held,
+            with no time limit, until it is true; None: no condition.
     """
 
     name: str
@@ -60,6 +63,7 @@ class Phase:
     freeze: bool = False
     hold: float = 0.0
     path_offset: Callable[[float], np.ndarray] | None = None
+    ready: Callable[[Any], bool] | None = None
 
 
 def minimum_jerk(tau: float) -> float:
@@ -145,7 +149,8 @@ class WaypointTracker:
         if elapsed >= phase.duration + phase.hold and self.index < len(self.phases) - 1:
             error = float(np.linalg.norm(target[0] - eef_pos))
             waited = elapsed - phase.duration - phase.hold
-            if phase.tolerance is None or error <= phase.tolerance or waited >= MAX_WAIT:
+            settled = phase.tolerance is None or error <= phase.tolerance or waited >= MAX_WAIT
+            if settled and (phase.ready is None or phase.ready(env)):
                 self._start, self._frozen, self._step = target, None, 0
                 self.index += 1
                 target, phase = self._target(env), self.phase
