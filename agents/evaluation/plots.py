@@ -73,6 +73,28 @@ def colour_norm(values: list[np.ndarray]) -> LogNorm:
     return LogNorm(vmin=low, vmax=high, clip=True)
 
 
+def curvature_lines(
+    drawn: Mapping[str, Sequence[EpisodeRecord]], dims: int = 2
+) -> tuple[dict[str, list[tuple[np.ndarray, np.ndarray]]], LogNorm]:
+    """Per method, each path's segments and curvatures (``dims`` coordinates); the shared norm."""
+    lines = {
+        m: [s for r in records for s in segment_curvatures(r, dims)] for m, records in drawn.items()
+    }
+    return lines, colour_norm([c for per_method in lines.values() for _, c in per_method])
+
+
+def curvature_collection(
+    collection_type: type[LineCollection],
+    segments: np.ndarray,
+    curvature: np.ndarray,
+    norm: LogNorm,
+) -> LineCollection:
+    """A line collection of ``segments`` coloured by ``curvature`` (undefined values grey)."""
+    collection = collection_type(segments, cmap=CURVATURE_COLOUR_MAP, norm=norm, linewidths=2.0)
+    collection.set_array(np.ma.masked_invalid(curvature))
+    return collection
+
+
 def drawn_records(
     records_by_method: Mapping[str, Sequence[EpisodeRecord]], max_episodes: int
 ) -> tuple[dict[str, list[EpisodeRecord]], str]:
@@ -183,8 +205,7 @@ def plot_trajectories(
         The path written.
     """
     drawn, unit = drawn_records(records_by_method, max_episodes)
-    lines = {m: [s for r in records for s in segment_curvatures(r)] for m, records in drawn.items()}
-    norm = colour_norm([c for per_method in lines.values() for _, c in per_method])
+    lines, norm = curvature_lines(drawn)
     if extent is None:
         extent = data_extent(drawn)
 
@@ -196,10 +217,7 @@ def plot_trajectories(
             ax.imshow(background, extent=extent, origin="lower" if not invert_y else "upper")
         _draw_goal(ax, goal)
         for segments, curvature in per_method:
-            collection = LineCollection(
-                segments, cmap=CURVATURE_COLOUR_MAP, norm=norm, linewidths=2.0
-            )
-            collection.set_array(np.ma.masked_invalid(curvature))
+            collection = curvature_collection(LineCollection, segments, curvature, norm)
             ax.add_collection(collection)
             mark_path_ends(ax, segments)
         n_success = sum(r.success for r in drawn[method])

@@ -14,14 +14,13 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
 from kan_policy.agents.evaluation.plots import (
-    CURVATURE_COLOUR_MAP,
     add_curvature_colourbar,
-    colour_norm,
+    curvature_collection,
+    curvature_lines,
     data_extent,
     drawn_records,
     mark_path_ends,
     save_figure,
-    segment_curvatures,
 )
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
@@ -61,21 +60,14 @@ def trajectory_figure_3d(
     # Equal scales, except that no side is drawn under a quarter of the longest: a flat path
     # (e.g. the gripper at one height) would otherwise squash its panel to a sliver.
     box = np.maximum(high - low, 0.25 * (high - low).max())
-    lines = {
-        m: [s for r in records for s in segment_curvatures(r, dims=3)]
-        for m, records in drawn.items()
-    }
-    norm = colour_norm([c for per_method in lines.values() for _, c in per_method])
+    lines, norm = curvature_lines(drawn, dims=3)
 
     figure = Figure(figsize=(5.0 * len(drawn) + 1.0, 5.0), layout="constrained")
     axes = [figure.add_subplot(1, len(drawn), i + 1, projection="3d") for i in range(len(drawn))]
     collection = None
     for ax, (method, per_method) in zip(axes, lines.items(), strict=True):
         for segments, curvature in per_method:
-            collection = Line3DCollection(
-                segments, cmap=CURVATURE_COLOUR_MAP, norm=norm, linewidths=2.0
-            )
-            collection.set_array(np.ma.masked_invalid(curvature))
+            collection = curvature_collection(Line3DCollection, segments, curvature, norm)
             ax.add_collection3d(collection)
             mark_path_ends(ax, segments)
         ax.set_title(method)
