@@ -1,0 +1,52 @@
+"""KP vs DP on one training seed each: every metric with its 95 % bootstrap interval over episodes.
+
+``python recipes/benchmarks/pair_intervals.py outputs/dp_c/KP_Can-v0/seed0/eval/results.json
+outputs/kp_c/KP_Can-v0/seed0/eval/results.json`` (baseline first) prints, per metric, both runs'
+intervals and the relative improvement of the second over the first (positive = better), from
+the recipes' per-episode records. Episodes are resampled, training seeds are not (there is one),
+so the intervals leave out training-seed variance: ``kan-policy compare --seeds 0 1 2`` is the
+paper's protocol.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from kan_policy.agents.evaluation.bootstrap import (
+    bootstrap_distributions,
+    percentile_interval,
+    relative_improvement_draws,
+)
+from kan_policy.agents.evaluation.protocol import METRICS
+from kan_policy.agents.evaluation.records import load_records_json
+
+DEFAULT_METRICS = ("success", "score", "execution_time", "curvature", "curvature_gated", "dsj")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("baseline", help="results.json of the baseline run (e.g. DP-C)")
+    parser.add_argument("candidate", help="results.json of the compared run (e.g. KP-C)")
+    parser.add_argument("--metrics", nargs="+", default=list(DEFAULT_METRICS), choices=METRICS)
+    args = parser.parse_args()
+
+    runs = [load_records_json(path) for path in (args.baseline, args.candidate)]
+    keys = [(r[0].task, r[0].variant) for r in runs]
+    if len(set(keys)) != 2 or keys[0][0] != keys[1][0]:
+        parser.error(f"need two variants of one task, got {keys}")
+    draws = bootstrap_distributions(runs[0] + runs[1], metrics=args.metrics, rule="last", k=1)
+    base, cand = (draws[key] for key in keys)
+    print(f"{keys[0][0]}: {keys[1][1]} vs {keys[0][1]}, 95 % intervals over episodes")
+    for metric in args.metrics:
+        ri = relative_improvement_draws(
+            cand[metric], base[metric], higher_is_better=METRICS[metric].higher_is_better
+        )
+        b, c, r = (percentile_interval(d) for d in (base[metric], cand[metric], ri))
+        print(
+            f"{metric}: {keys[0][1]} [{b.low:.4g}, {b.high:.4g}]  {keys[1][1]} [{c.low:.4g}, "
+            f"{c.high:.4g}]  RI [{r.low:+.1f}, {r.high:+.1f}] %"
+        )
+
+
+if __name__ == "__main__":
+    main()
