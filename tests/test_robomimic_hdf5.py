@@ -13,12 +13,13 @@ from kan_policy.agents import cli
 from kan_policy.envs import get_task
 from kan_policy.envs.dataset_catalog import dataset_name
 from kan_policy.envs.demo_dataset import read_dataset
-from kan_policy.envs.robomimic.env import make_robosuite_env, restore_state
+from kan_policy.envs.robomimic.env import ROBOSUITE_OBJECT_KEY, make_robosuite_env, restore_state
 from kan_policy.envs.robomimic.hdf5_io import (
     action_mode_of,
     export_robomimic_hdf5,
     import_robomimic_hdf5,
 )
+from kan_policy.envs.robomimic.operators import episode_operators
 
 LIFT = get_task("KP/Lift-v0")
 TRANSPORT = get_task("KP/Transport-v0")
@@ -69,7 +70,27 @@ TRANSPORT_ENV_ARGS = {
 }
 
 
-def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=(), task=LIFT):
+# robomimic's split of _write_file's two demos
+SPLIT = {"train": ["demo_0"], "valid": ["demo_1"]}
+# The MH files' operator keys (robomimic v0.1 lift_mh): per operator and per proficiency level.
+OPERATOR_KEYS = {
+    f"{level}{operator}"
+    for level in ("better", "okay", "worse")
+    for operator in ("", "_operator_1", "_operator_2")
+}
+
+
+def _write_masks(file, masks):
+    """``mask/<key>`` as robomimic writes them: fixed-length bytes demo names."""
+    for key, demos in masks.items():
+        file.create_dataset(f"mask/{key}", data=np.array(demos, dtype="S"))
+
+
+def _masks(file):
+    return {key: [m.decode() for m in file["mask"][key][()]] for key in file["mask"]}
+
+
+def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=(), task=LIFT, masks=SPLIT):
     rng = np.random.default_rng(0)
     dims = {f.name: f.dim for f in task.observation}
     obs_keys = list(dims) if obs_keys is None else obs_keys
@@ -94,9 +115,7 @@ def _write_file(path, env_args, lengths=(4, 3), obs_keys=None, drop=(), task=LIF
             for key, value in arrays.items():
                 if key not in drop:
                     demo.create_dataset(key, data=value)
-        mask = file.create_group("mask")
-        mask.create_dataset("train", data=[b"demo_0"])
-        mask.create_dataset("valid", data=[b"demo_1"])
+        _write_masks(file, masks)
     return path
 
 
@@ -108,6 +127,7 @@ def test_schema_exact_files_import(tmp_path, env_args):
     assert dest.name == dataset_name("KP/Lift-v0", "robomimic")
     rows, metadata = read_dataset(dest)
     assert metadata["episode_lengths"] == [4, 3] and metadata["masks"]["valid"] == ["demo_1"]
+    assert episode_operators(metadata) is None  # a ph-like file: no operator keys
     with h5py.File(path) as file:
         demo = file["data/demo_1"]
         expected = np.concatenate([demo[f"obs/{f.name}"][()] for f in LIFT.observation], 1)
@@ -117,6 +137,39 @@ def test_schema_exact_files_import(tmp_path, env_args):
         np.testing.assert_allclose(rows["next", "eef_pos"][4:].numpy(), eef)
     assert rows["next", "is_success"].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
     assert rows["next", "terminated"][:, 0].numpy().tolist() == [0, 0, 0, 1, 0, 0, 1]
+
+
+def test_the_operator_masks_of_an_mh_file_import_as_the_episodes_operators(tmp_path):
+    masks = {
+        **SPLIT,
+        "20_percent": ["demo_1"],  # other filter keys are kept, not read as operators
+        "better": ["demo_1"],
+        "better_operator_2": ["demo_1"],
+        "worse": ["demo_0"],
+        "worse_operator_1": ["demo_0"],
+        "okay_operator_1": [],
+    }
+    path = _write_file(tmp_path / "lift_mh.hdf5", V01_ENV_ARGS, lengths=(4, 3, 2), masks=masks)
+    _, metadata = read_dataset(import_robomimic_hdf5(path, root=tmp_path / "data"))
+    assert metadata["masks"] == masks
+    # demo_2 is in no operator's mask
+    assert episode_operators(metadata) == ["worse_operator_1", "better_operator_2", None]
+
+
+def test_an_mh_file_without_operator_masks_imports_without_operators(tmp_path):
+    masks = {**SPLIT, "20_percent": ["demo_0"], "better": ["demo_0"], "worse": ["demo_1"]}
+    path = _write_file(tmp_path / "lift_mh.hdf5", V15_ENV_ARGS, masks=masks)
+    _, metadata = read_dataset(import_robomimic_hdf5(path, root=tmp_path / "data"))
+    assert metadata["masks"] == masks and metadata["episode_lengths"] == [4, 3]
+    assert episode_operators(metadata) is None
+
+
+def test_a_demo_in_two_operators_masks_is_refused(tmp_path):
+    masks = {**SPLIT, "okay_operator_1": ["demo_1"], "okay_operator_2": ["demo_0", "demo_1"]}
+    path = _write_file(tmp_path / "lift_mh.hdf5", V15_ENV_ARGS, masks=masks)
+    with pytest.raises(ValueError, match="demo_1 is in two operators' masks: okay_operator_1"):
+        import_robomimic_hdf5(path, root=tmp_path / "data")
+    assert not (tmp_path / "data").exists()
 
 
 def test_a_schema_exact_transport_file_imports_both_arms(tmp_path):
@@ -139,9 +192,11 @@ def test_a_transport_file_without_robot1_keys_is_refused(tmp_path):
         import_robomimic_hdf5(path, root=tmp_path / "data")
 
 
-def test_a_recorded_transport_episode_exports_and_imports_back(tmp_path):
-    # Five random-action steps of the env written as robomimic writes them (real states),
-    # imported, exported and imported again: every column, robot1's keys included, survives.
+@pytest.fixture(scope="module")
+def recorded_transport(tmp_path_factory):
+    """Five random-action Transport steps written as robomimic writes them (real states), by
+    a worse operator, imported: ``(dataset directory, the recorded steps)``."""
+    tmp_path = tmp_path_factory.mktemp("transport")
     env = gym.make("KP/Transport-v0")
     obs, info = env.reset(seed=0)
     steps = {"obs": [], "next_obs": [], "states": [], "actions": []}
@@ -170,7 +225,15 @@ def test_a_recorded_transport_episode_exports_and_imports_back(tmp_path):
                 demo.create_dataset(
                     f"{prefix}/{key}", data=np.stack([o[key] for o in steps[prefix]])
                 )
-    imported = import_robomimic_hdf5(path, root=tmp_path / "a")
+        masks = {"train": ["demo_0"], "valid": [], "worse": ["demo_0"]}
+        _write_masks(file, {**masks, "worse_operator_2": ["demo_0"]})
+    return import_robomimic_hdf5(path, root=tmp_path / "a"), steps
+
+
+def test_a_recorded_transport_episode_exports_and_imports_back(recorded_transport, tmp_path):
+    # The recorded episode exported and imported again: every column, robot1's keys
+    # included, and its operator survive.
+    imported, steps = recorded_transport
     out = export_robomimic_hdf5(imported, tmp_path / "transport.hdf5")
     with h5py.File(out) as file:
         kwargs = json.loads(file["data"].attrs["env_args"])["env_kwargs"]
@@ -181,8 +244,12 @@ def test_a_recorded_transport_episode_exports_and_imports_back(tmp_path):
         recorded = np.stack([o["robot1_eef_pos"] for o in steps["next_obs"]])
         # (the dataset stores float32 observations)
         np.testing.assert_allclose(demo["next_obs/robot1_eef_pos"][()], recorded, rtol=1e-6)
-    first, _ = read_dataset(imported)
-    back, _ = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "b"))
+        masks = _masks(file)
+    assert set(masks) == {"train", "valid", *OPERATOR_KEYS}
+    assert {k for k, demos in masks.items() if demos} == {"train", "worse", "worse_operator_2"}
+    first, first_metadata = read_dataset(imported)
+    back, metadata = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "b"))
+    assert episode_operators(metadata) == episode_operators(first_metadata) == ["worse_operator_2"]
     # next.eef_pos (float64) is read from next_obs: the export's float32-rounded observation.
     assert back["next", "eef_pos"].shape == (5, 2, 3)
     np.testing.assert_allclose(
@@ -240,8 +307,11 @@ def test_export_writes_the_schema_and_imports_back(lift_demos, tmp_path):
         assert demo["obs/object"].shape == (n, 10)
         assert demo["next_obs/robot0_eef_quat"].shape == (n, 4)
         assert demo["dones"][-1] == 1 and demo["rewards"][-1] == 1.0
-        assert [m.decode() for m in file["mask/train"][()]] == ["demo_0"]
-    back, _ = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "data"))
+        # a ph (expert) dataset: robomimic's split, no operator keys
+        assert _masks(file) == {"train": ["demo_0"], "valid": []}
+        assert file["mask/valid"].dtype.kind == "S"
+    back, back_metadata = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "data"))
+    assert episode_operators(metadata) is None and episode_operators(back_metadata) is None
     for key in ("observation", "action", "state", "next.observation", "next.is_success"):
         original, imported = rows.flatten_keys(".")[key], back.flatten_keys(".")[key]
         np.testing.assert_array_equal(original.numpy(), imported.numpy(), err_msg=key)
@@ -278,30 +348,65 @@ def test_exporting_another_tasks_dataset_is_refused(tmp_path):
         export_robomimic_hdf5(tmp_path / dataset_name("KP/PushT-v0"), tmp_path / "x.hdf5")
 
 
-def replay_in_raw_robosuite(path) -> list[bool]:
-    """Robomimic's playback: a raw env from ``env_args``, ``model_file``, ``states[0]``, actions."""
+#: The replayed observations' largest deviation from the file's: a ``kp:`` dataset stores
+#: actions as float32, so the replay runs rounded actions (~2e-6 over a Transport episode).
+REPLAY_ATOL = 1e-5
+
+
+def replay_in_raw_robosuite(path) -> list[tuple[bool, float]]:
+    """Robomimic's playback: a raw env from ``env_args``, ``model_file``, ``states[0]``, actions.
+
+    Per demo: success, and the largest deviation of the replayed observations (restored, then
+    after each action) from the file's ``obs`` and ``next_obs``.
+    """
     with h5py.File(path) as file:
         args = json.loads(file["data"].attrs["env_args"])
         env = make_robosuite_env(env_name=args["env_name"], **args["env_kwargs"])
-        successes = []
+        replays = []
         for name in sorted(file["data"]):
             demo = file["data"][name]
             env.reset()
             env.reset_from_xml_string(demo.attrs["model_file"])
             env.sim.reset()
-            restore_state(env, demo["states"][0])
+            raw = restore_state(env, demo["states"][0])
+            keys = {k: ROBOSUITE_OBJECT_KEY if k == "object" else k for k in demo["obs"]}
+            deviation = max(np.abs(raw[r] - demo["obs"][k][0]).max() for k, r in keys.items())
             success = False
-            for action in demo["actions"][()]:
-                env.step(action)
+            for step, action in enumerate(demo["actions"][()]):
+                raw, _, _, _ = env.step(action)
                 success = success or bool(env._check_success())
-            successes.append(success)
+                for key, raw_key in keys.items():
+                    error = np.abs(raw[raw_key] - demo["next_obs"][key][step]).max()
+                    deviation = max(deviation, float(error))
+            replays.append((success, deviation))
         env.close()
-    return successes
+    return replays
 
 
 def test_an_exported_demo_replays_to_success_in_raw_robosuite(lift_demos, tmp_path):
     out = export_robomimic_hdf5(lift_demos, tmp_path / "lift.hdf5")
-    assert replay_in_raw_robosuite(out) == [True]
+    [(success, deviation)] = replay_in_raw_robosuite(out)
+    assert success and deviation < REPLAY_ATOL
+
+
+def test_an_exported_transport_episode_replays_to_its_observations(recorded_transport, tmp_path):
+    # Both arms' 14-D actions from the stored states[0], in a raw two-arm env of env_args.
+    out = export_robomimic_hdf5(recorded_transport[0], tmp_path / "transport.hdf5")
+    [(_, deviation)] = replay_in_raw_robosuite(out)
+    assert deviation < REPLAY_ATOL
+
+
+@pytest.mark.slow  # a TransportExpert episode (~370 steps), then its replay: ~25 s
+def test_an_exported_transport_expert_demo_replays_to_success(tmp_path):
+    argv = ["collect", "--env", "KP/Transport-v0", "--episodes", "1", "--workers", "1"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 0
+    demos = tmp_path / dataset_name("KP/Transport-v0")
+    out = export_robomimic_hdf5(demos, tmp_path / "transport.hdf5")
+    with h5py.File(out) as file:
+        assert file["data/demo_0/actions"].shape[-1] == 14
+        assert set(file["mask"]) == {"train", "valid"}  # the ph expert's: no operator keys
+    [(success, deviation)] = replay_in_raw_robosuite(out)
+    assert success and deviation < REPLAY_ATOL
 
 
 # --- absolute actions -----------------------------------------------------------------------------
@@ -370,4 +475,5 @@ def test_an_exported_absolute_demo_rebuilds_an_absolute_env_and_replays_to_succe
     assert metadata["env_id"] == "KP/LiftAbs-v0"
     original, _ = read_dataset(demos)
     np.testing.assert_array_equal(rows["action"].numpy(), original["action"].numpy())
-    assert replay_in_raw_robosuite(out) == [True]
+    [(success, deviation)] = replay_in_raw_robosuite(out)
+    assert success and deviation < REPLAY_ATOL

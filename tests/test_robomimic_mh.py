@@ -4,6 +4,7 @@ import dataclasses
 from collections import Counter
 
 import gymnasium as gym
+import h5py
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -15,7 +16,9 @@ from kan_policy.agents.training.hydra_entry import compose_config
 from kan_policy.agents.training.run_setup import make_demonstrations, run_identity
 from kan_policy.envs.dataset_catalog import dataset_name, dataset_sources, register_kp_datasets
 from kan_policy.envs.demo_collection import attempt_seed, collect_demos, run_episode
+from kan_policy.envs.demo_dataset import read_dataset
 from kan_policy.envs.robomimic.expert import APPROACH_TOLERANCE, LiftExpert, _eef_pose
+from kan_policy.envs.robomimic.hdf5_io import import_robomimic_hdf5
 from kan_policy.envs.robomimic.mh_expert import (
     OPERATORS,
     PROFICIENCY_LEVELS,
@@ -25,6 +28,7 @@ from kan_policy.envs.robomimic.mh_expert import (
     operator_plan,
     smooth_offset,
 )
+from kan_policy.envs.robomimic.operators import episode_operators
 from kan_policy.envs.robomimic.task import MH_EPISODES, MH_SOURCE
 from kan_policy.envs.robomimic.waypoints import CLOSE, OPEN, Phase
 from kan_policy.envs.task_registry import get_task, resolve
@@ -194,10 +198,29 @@ def test_an_mh_collection_loads_as_a_torchrl_dataset_naming_its_source(mh_root):
     assert int(dataset[:]["episode"].unique().numel()) == 2
 
 
-def test_an_mh_dataset_exports_to_robomimic_hdf5(mh_root, tmp_path):
+def test_an_mh_dataset_exports_its_operators_masks_and_imports_them_back(mh_root, tmp_path):
     out = tmp_path / "lift_mh.hdf5"
     argv = ["export", "--env", LIFT, "--source", "mh", "--out", str(out), "--root", str(mh_root)]
     assert cli.main(argv) == 0 and out.is_file()
+    with h5py.File(out) as file:
+        assert all(file["mask"][key].dtype.kind == "S" for key in file["mask"])
+        masks = {key: [m.decode() for m in file["mask"][key][()]] for key in file["mask"]}
+    # robomimic MH's filter keys, all nine; attempts 0 and 1: the two better operators
+    empty = {
+        f"{level}{n}": [] for level in ("okay", "worse") for n in ("", "_operator_1", "_operator_2")
+    }
+    assert masks == {
+        "train": ["demo_0", "demo_1"],
+        "valid": [],
+        "better": ["demo_0", "demo_1"],
+        "better_operator_1": ["demo_0"],
+        "better_operator_2": ["demo_1"],
+        **empty,
+    }
+    _, metadata = read_dataset(mh_root / "lift_mh")
+    _, back = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "back"))
+    assert episode_operators(back) == episode_operators(metadata)
+    assert episode_operators(back) == [operator_of(s).name for s in metadata["episode_seeds"]]
 
 
 def _config(root, *overrides):

@@ -9,6 +9,7 @@ The public schema (robomimic v0.1 and the robosuite-1.5 datasets alike)::
         rewards   (T,)         dones  (T,)
         obs/<key> (T, d)       next_obs/<key> (T, d)
     mask/train, mask/valid     demo names (bytes)
+    mask/better, ...           MH files: per proficiency level and operator (`operators`)
 
 Export writes the low-dim keys of the task's observation layout (``object``,
 ``robot0_eef_pos``, ``robot0_eef_quat``, ``robot0_gripper_qpos``, and Transport's
@@ -20,6 +21,13 @@ ignored; a missing one is an error naming it), ``actions``, ``states`` and ``rew
 = sparse reward 1), takes ``next_obs`` if present (else the next row; the last row repeats) and
 writes a ``kp:`` dataset of the task named by ``env_name``; its ``next.eef_pos`` are the
 ``robot<i>_eef_pos`` of ``next_obs``, ``(T, 3)`` or Transport's ``(T, 2, 3)``.
+
+Operators: export of a dataset whose episodes have operators
+(:func:`~kan_policy.envs.robomimic.operators.episode_operators`: the ``mh`` source, or an
+imported MH file) also writes the MH files' filter keys ``better``, ``okay``, ``worse`` and
+``better_operator_1`` ... ``worse_operator_2`` (all nine, empty where no demo is theirs); import
+keeps every mask (metadata ``masks``, with ``demo_names``), from which the same function reads
+the episodes' operators back, so an export -> import round trip keeps them.
 
 Absolute actions (``KP/<Task>Abs-v0``): export writes the absolute-input controller config
 (robosuite 1.5's composite form: ``controller_configs["body_parts"]["right"]`` with
@@ -42,6 +50,7 @@ import h5py
 import numpy as np
 
 from kan_policy.envs.dataset_catalog import dataset_name, default_dataset_root
+from kan_policy.envs.robomimic.operators import demo_operators, episode_operators, operator_masks
 from kan_policy.envs.robomimic.task import (
     ABSOLUTE,
     DELTA,
@@ -103,6 +112,7 @@ def export_robomimic_hdf5(
     columns = {k: flat[k].numpy() for k in flat.keys()}  # noqa: SIM118 (iterating a TensorDict yields rows)
     starts = np.cumsum([0, *metadata["episode_lengths"]])
     seeds = metadata.get("episode_seeds")
+    operators = episode_operators(metadata)
     env = gym.make(task.env_id, disable_env_checker=True)
     tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
     try:
@@ -119,9 +129,15 @@ def export_robomimic_hdf5(
             data.attrs["total"] = int(starts[-1])
             data.attrs["env_args"] = json.dumps(env_args(task), indent=4)
             valid = _valid_demos(len(names))
-            for split, keep in (("train", False), ("valid", True)):
-                chosen = [n.encode() for i, n in enumerate(names) if (i in valid) == keep]
-                file.create_dataset(f"mask/{split}", data=chosen)
+            masks = {
+                split: [n for i, n in enumerate(names) if (i in valid) == keep]
+                for split, keep in (("train", False), ("valid", True))
+            }
+            if operators is not None:
+                masks.update(operator_masks(names, operators))
+            for key, chosen in masks.items():
+                # robomimic's own masks: fixed-length bytes (an empty one too)
+                file.create_dataset(f"mask/{key}", data=np.array(chosen, dtype="S"))
         os.replace(tmp, out)
     finally:
         env.close()
@@ -153,7 +169,7 @@ def import_robomimic_hdf5(
         FileNotFoundError: ``path`` does not exist.
         ValueError: Not robomimic's schema, another env than ``env_id``, a non-robosuite env, or a
             required key missing or of the wrong shape (named in the message, e.g. a file with
-            image observations only lacks ``obs/object``).
+            image observations only lacks ``obs/object``), or a demo in two operators' masks.
     """
     from kan_policy.envs.demo_dataset import concat_episodes, write_dataset
 
@@ -177,6 +193,10 @@ def import_robomimic_hdf5(
             key: [m.decode() if isinstance(m, bytes) else str(m) for m in file["mask"][key][()]]
             for key in file.get("mask", {})
         }
+    try:
+        demo_operators(demos, masks)
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
     metadata = {
         "env_id": task.env_id,
         "source": SOURCE,

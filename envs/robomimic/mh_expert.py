@@ -30,7 +30,8 @@ consecutive attempts cycle through the six operators and 300 demonstrations hold
 (the proportion of robomimic's MH: 1/3 better, 1/3 okay, 1/3 worse) when every attempt succeeds;
 each failed attempt (collection keeps successes only) shifts one demonstration from its operator
 to the next ones in the cycle. The operator of a stored episode is ``operator_of`` of its entry
-in the dataset's ``episode_seeds``.
+in the dataset's ``episode_seeds`` (`kan_policy.envs.robomimic.operators`, which the robomimic
+HDF5 export writes as the MH files' operator masks).
 
 How it differs from human data: every motion is still the ph expert's plan on privileged state
 (object poses from the simulator), perturbed by parametric noise. Humans teleoperate with a
