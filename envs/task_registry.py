@@ -3,8 +3,9 @@
 Everything outside a task's own sub-package (``envs/<family>/``) learns about the task here:
 its Gymnasium id and constructor, control period and episode cap, test seeds, observation and
 action layout, which per-step ``info`` entries are recorded and how an episode's outcome is read
-from them, which entry holds the end-effector position(s) for the trajectory metrics (and in
-which unit), where demonstrations come from and what a trajectory plot draws.
+from them (with the stage counts whose rates evaluations report as Succ-k), which entry holds
+the end-effector position(s) for the trajectory metrics (and in which unit), where
+demonstrations come from and what a trajectory plot draws.
 
 A family registers its tasks when its package is imported (``kan_policy.envs`` imports the
 built-in ones); a user registers their own with :func:`register_task`. This module is light
@@ -18,6 +19,7 @@ import importlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numpy as np
@@ -80,11 +82,26 @@ class EpisodeOutcome:
         score: Per-episode task score in ``[0, 1]``.
         progress_max: Largest per-step progress in ``[0, 1]`` (Push-T: goal coverage); ``NaN``
             for tasks without one.
+        stages_completed: Number of stages (e.g. subtasks) the episode completed, in
+            ``0..TaskSpec.stage_count``; ``None`` for tasks that count none.
     """
 
     success: bool
     score: float
     progress_max: float = math.nan
+    stages_completed: int | None = None
+
+    def __post_init__(self) -> None:
+        count = self.stages_completed
+        if count is None:
+            return
+        if isinstance(count, (bool, np.bool_)) or not isinstance(count, (int, np.integer)):
+            raise TypeError(
+                f"EpisodeOutcome.stages_completed must be an int or None, got {count!r}"
+            )
+        if count < 0:
+            raise ValueError(f"EpisodeOutcome.stages_completed must be >= 0, got {count}")
+        object.__setattr__(self, "stages_completed", int(count))
 
 
 #: ``outcome(info)`` with ``info[key]`` the ``(T, *shape)`` values after each step of one episode.
@@ -201,6 +218,11 @@ class TaskSpec:
             schema (``{"policy.n_action_steps": 8, "data.episodes": 200}``): they replace the
             schema's defaults where neither the variant's config file nor the user sets the key
             (checked against the schema when a recipe composes its config).
+        stage_count: Number of stages (e.g. subtasks) an episode can complete, the most its
+            outcome's ``stages_completed`` can be; ``0``: the outcome counts none.
+        success_levels: Stage counts ``k`` whose success rates (share of the episodes with at
+            least ``k`` stages completed, the paper's Succ-k) evaluations report, increasing,
+            each in ``1..stage_count``; ``()``: none.
     """
 
     env_id: str
@@ -225,13 +247,16 @@ class TaskSpec:
     demos: DemoSource = field(default_factory=DemoSource)
     plot: PlotSpec = field(default_factory=PlotSpec)
     training_defaults: Mapping[str, Any] = field(default_factory=dict)
+    stage_count: int = 0
+    success_levels: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", dict(self.kwargs))
         object.__setattr__(self, "training_defaults", dict(self.training_defaults))
         if self.demo_info_keys is None:
             object.__setattr__(self, "demo_info_keys", tuple(f.key for f in self.info_fields))
-        for name in ("observation", "action", "info_fields", "state_keys", "demo_info_keys"):
+        names = ("observation", "action", "info_fields", "state_keys", "demo_info_keys")
+        for name in (*names, "success_levels"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         where = f"task {self.env_id!r}"
         if not isinstance(self.env_id, str) or not self.env_id:
@@ -239,10 +264,17 @@ class TaskSpec:
         _check_name(f"{where}: dataset_name", self.dataset_name)
         if not (isinstance(self.control_dt, (int, float)) and self.control_dt > 0):
             raise ValueError(f"{where}: control_dt must be > 0 s, got {self.control_dt!r}")
-        for name, low in (("max_episode_steps", 1), ("test_start_seed", 0), ("test_episodes", 1)):
+        integers = (
+            ("max_episode_steps", 1),
+            ("test_start_seed", 0),
+            ("test_episodes", 1),
+            ("stage_count", 0),
+        )
+        for name, low in integers:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{where}: {name} must be an int >= {low}, got {value!r}")
+        _check_success_levels(where, self.success_levels, self.stage_count)
         for name in ("speed_epsilon", "min_speed"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{where}: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -315,8 +347,20 @@ class TaskSpec:
         raise KeyError(f"task {self.env_id!r} declares no info field {key!r}")
 
     def episode_outcome(self, info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
-        """The outcome of one episode from its per-step info values ``(T, *shape)``."""
-        return resolve(self.outcome)(info)
+        """The outcome of one episode from its per-step info values ``(T, *shape)``.
+
+        Raises:
+            ValueError: The rule's ``stages_completed`` is ``None`` although the task declares
+                a ``stage_count``, is given although it declares none, or exceeds it.
+        """
+        outcome = resolve(self.outcome)(info)
+        count = outcome.stages_completed
+        if (count is None) != (self.stage_count == 0) or (count or 0) > self.stage_count:
+            raise ValueError(
+                f"task {self.env_id!r}: its outcome rule gave stages_completed={count!r}; the "
+                f"task declares stage_count={self.stage_count} (0: the rule must give None)"
+            )
+        return outcome
 
     def layout_metadata(self) -> dict[str, Any]:
         """JSON-able observation/action layout (written into dataset metadata)."""
@@ -431,6 +475,17 @@ def flatten_observation(task: TaskSpec, observation: Any) -> np.ndarray:
         parts: Sequence[Any] = [np.ravel(observation[f.name]) for f in task.observation]
         return np.concatenate(parts).astype(np.float64)
     return np.asarray(observation, dtype=np.float64)
+
+
+def _check_success_levels(where: str, levels: tuple[int, ...], stage_count: int) -> None:
+    valid = all(isinstance(k, int) and not isinstance(k, bool) for k in levels) and all(
+        1 <= k <= stage_count for k in levels
+    )
+    if not valid or any(a >= b for a, b in pairwise(levels)):
+        raise ValueError(
+            f"{where}: success_levels must be increasing ints in 1..stage_count "
+            f"({stage_count}), got {levels!r}"
+        )
 
 
 def _check_name(what: str, value: object) -> None:

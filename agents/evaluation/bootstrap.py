@@ -21,9 +21,9 @@ import numpy as np
 
 from kan_policy.agents.evaluation.protocol import (
     HEADLINE_RULE,
-    METRICS,
     SelectionRule,
     _episode_values,
+    metric_spec,
 )
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
@@ -99,8 +99,7 @@ def bootstrap_distributions(
 ) -> dict[tuple[str, str], dict[str, np.ndarray]]:
     """``(task, variant)`` -> metric -> ``(resamples,)`` protocol values of the resamples."""
     for metric in metrics:
-        if metric not in METRICS:
-            raise ValueError(f"metric must be one of {tuple(METRICS)}, got {metric!r}")
+        metric_spec(metric)  # raises on an unknown name
     if resamples < 1:
         raise ValueError(f"resamples must be >= 1, got {resamples}")
     rng = np.random.default_rng(seed)
@@ -208,7 +207,7 @@ def render_intervals_markdown(
     needed = sorted({*metrics, *(m for names in claim_metrics.values() for m in names)})
     draws = bootstrap_distributions(records, metrics=needed, k=k, resamples=resamples)
     tasks = sorted({task for task, _ in draws})
-    header = ["Task", "Method", *(METRICS[m].label for m in metrics)]
+    header = ["Task", "Method", *(metric_spec(m).label for m in metrics)]
     rows = [header, ["---"] * len(header)]
     verdicts = []
 
@@ -227,7 +226,7 @@ def render_intervals_markdown(
                 m: relative_improvement_draws(
                     draws[(task, kan)][m],
                     draws[(task, baseline)][m],
-                    higher_is_better=METRICS[m].higher_is_better,
+                    higher_is_better=metric_spec(m).higher_is_better,
                 )
                 for m in needed
             }

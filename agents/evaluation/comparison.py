@@ -56,6 +56,7 @@ from kan_policy.agents.evaluation.protocol import (
     render_table_markdown,
     select_checkpoints,
     summarise_checkpoints,
+    with_level_metrics,
 )
 from kan_policy.agents.evaluation.records import (
     EpisodeRecord,
@@ -375,9 +376,14 @@ def render_report(
     top_k: int,
     table: str = "I",
 ) -> str:
-    """``table.md``: the headline table with the paper block, then the other rules, then notes."""
+    """``table.md``: the headline table with the paper block, then the other rules, then notes.
+
+    The columns are :data:`TABLE_METRICS`, with the Succ-k columns of tasks that declare
+    ``success_levels`` after success (in the tables and the bootstrap intervals).
+    """
     headline = results_by_rule[HEADLINE_RULE]
     tasks = sorted({task for task, _ in headline})
+    metrics = with_level_metrics(TABLE_METRICS, tasks)
     present = set(methods)
     pairs = comparison_pairs([name for name, v in VARIANTS.items() if v.label in present])
     paper = {
@@ -390,7 +396,7 @@ def render_report(
         "",
         f"## Headline: {HEADLINE_RULE} selection",
         "",
-        render_table_markdown(headline, methods=methods, pairs=pairs, paper=paper),
+        render_table_markdown(headline, methods=methods, pairs=pairs, metrics=metrics, paper=paper),
         f"Paper columns: the KAN Policy paper's Table {table} (Push-T), as transcribed in "
         "kan_policy/agents/evaluation/paper_tables.json (Cur as printed, in 1/m). Compare with "
         "the paper on relative improvements only: absolute Cur and DSJ depend on units and "
@@ -402,7 +408,7 @@ def render_report(
             records,
             methods=methods,
             pairs=pairs,
-            metrics=TABLE_METRICS,
+            metrics=metrics,
             claims=paper_claims(),
             claim_metrics=CLAIM_METRICS,
             k=top_k,
@@ -423,7 +429,7 @@ def render_report(
                 "",
                 f"## {rule} selection",
                 "",
-                render_table_markdown(results, methods=methods, pairs=pairs),
+                render_table_markdown(results, methods=methods, pairs=pairs, metrics=metrics),
             ]
     parts += ["", "## Selected checkpoints (headline)", ""]
     for (task, variant), result in sorted(headline.items()):

@@ -7,11 +7,12 @@
 
 A CHECKPOINT is a snapshot file or a training run folder (its ``snapshots/last.ckpt``). Writes to
 ``--out``: ``results.json`` / ``results.csv`` (one record per episode: seed, success, score, time,
-positions, curvatures, DSJ, latency), ``evaluation.json`` (which files were evaluated, with which
-settings), ``summary.json`` (the printed table as JSON rows), ``trajectories.png`` (agent paths
-coloured by local curvature, the two checkpoints side by side; robot tasks' 3-D paths also in
-``trajectories_3d.png``), ``metrics.png`` (success, time and curvature bars) and
-``videos/episode_<seed>.mp4`` (``videos/<checkpoint>/`` with two checkpoints).
+positions, curvatures, DSJ, latency; stages completed where the task counts them),
+``evaluation.json`` (which files were evaluated, with which settings), ``summary.json`` (the
+printed table as JSON rows; Succ-k columns for a task that declares ``success_levels``),
+``trajectories.png`` (agent paths coloured by local curvature, the two checkpoints side by side;
+robot tasks' 3-D paths also in ``trajectories_3d.png``), ``metrics.png`` (success, time and
+curvature bars) and ``videos/episode_<seed>.mp4`` (``videos/<checkpoint>/`` with two checkpoints).
 
 Records are saved after every round of ``--num-envs`` episodes: after an interruption, rerun the
 same command to run only the missing seeds (the folder must hold the same checkpoint files).

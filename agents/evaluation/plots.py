@@ -19,7 +19,7 @@ from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
 from kan_policy.agents.evaluation.metrics import end_effector_paths, local_curvature
-from kan_policy.agents.evaluation.protocol import METRICS, ProtocolResult
+from kan_policy.agents.evaluation.protocol import ProtocolResult, metric_spec
 from kan_policy.agents.evaluation.records import EpisodeRecord
 
 GoalOutline = np.ndarray | Callable[[Axes], None]
@@ -242,7 +242,8 @@ def plot_metric_bars(
         summary: Method name (or ``(task, variant)``, as returned by ``evaluate_protocol``) →
             protocol result.
         path: Output PNG file; parent folders are created.
-        metrics: Metric names (see ``protocol.METRICS``); default execution time and curvature.
+        metrics: Metric names (``protocol.METRICS`` or level metrics ``succ_<k>``); default
+            execution time and curvature.
 
     Returns:
         The path written.
@@ -252,8 +253,7 @@ def plot_metric_bars(
     if len(metrics) == 0:
         raise ValueError("metrics must not be empty")
     for metric in metrics:
-        if metric not in METRICS:
-            raise ValueError(f"metric must be one of {tuple(METRICS)}, got {metric!r}")
+        metric_spec(metric)  # raises on an unknown name
     for key, result in summary.items():
         if not isinstance(result, ProtocolResult):
             raise TypeError(
@@ -280,7 +280,7 @@ def plot_metric_bars(
             if math.isnan(mean):
                 ax.text(x, 0, "n/a", ha="center", va="bottom")
         units = {s.unit for s in stats}
-        spec = METRICS[metric]
+        spec = metric_spec(metric)
         ax.set_ylabel(f"{spec.label} ({', '.join(sorted(units))})")
         ax.set_xticks(positions, labels, rotation=20)
         ax.set_title(f"{spec.label} ({'higher' if spec.higher_is_better else 'lower'} is better)")

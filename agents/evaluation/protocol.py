@@ -12,13 +12,17 @@ Selection rules:
 * ``"last"``: the checkpoint with the largest ``checkpoint_step``.
 
 Ties in test score go to the later checkpoint.
+
+Besides :data:`METRICS`, a task that declares ``success_levels`` (``TaskSpec``) has one metric
+per level ``k``, ``succ_<k>`` (label ``Succ-<k>``, %): the share of its episodes with at least
+``k`` stages completed, aggregated like success.
 """
 
 from __future__ import annotations
 
 import math
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -26,6 +30,7 @@ import numpy as np
 
 from kan_policy.agents.evaluation.records import EpisodeRecord
 from kan_policy.agents.variants import comparison_pairs, table_variants, variant_label
+from kan_policy.envs.task_registry import get_task, registered_tasks
 
 SelectionRule = Literal["top_k", "max", "last"]
 SELECTION_RULES: tuple[str, ...] = ("top_k", "max", "last")
@@ -74,7 +79,55 @@ METRICS: dict[str, MetricSpec] = {
 }
 
 
+_LEVEL_PREFIX = "succ_"  # level k's metric is "succ_<k>", labelled "Succ-<k>"
+
+
+def level_metric(k: int) -> str:
+    """Name of the metric "share of episodes with at least ``k`` stages completed", %."""
+    return f"{_LEVEL_PREFIX}{k}"
+
+
+def _level_of(metric: str) -> int | None:
+    """``k`` of a level metric's name; ``None`` for another name."""
+    digits = metric.removeprefix(_LEVEL_PREFIX)
+    is_level = digits != metric and digits.isascii() and digits.isdigit()
+    return int(digits) if is_level and not digits.startswith("0") else None
+
+
+def task_level_metrics(task: str) -> tuple[str, ...]:
+    """The level metrics of a task's ``success_levels`` (``()``: none, or not a registered id)."""
+    if task not in registered_tasks():
+        return ()
+    return tuple(level_metric(k) for k in get_task(task).success_levels)
+
+
+def with_level_metrics(
+    metrics: Sequence[str], tasks: Iterable[str], after: str = "success"
+) -> tuple[str, ...]:
+    """``metrics`` with the tasks' level metrics inserted after ``after`` (or appended).
+
+    Args:
+        metrics: Metric names, e.g. :data:`TABLE_METRICS`.
+        tasks: Task names (registered env ids) of the records reported.
+        after: The metric the level metrics follow.
+
+    Returns:
+        The names, unchanged when no task declares levels.
+    """
+    levels = sorted(
+        {m for task in tasks for m in task_level_metrics(task)},
+        key=_level_of,
+    )
+    metrics = [m for m in metrics if m not in levels]
+    at = metrics.index(after) + 1 if after in metrics else len(metrics)
+    return (*metrics[:at], *levels, *metrics[at:])
+
+
 def _episode_values(records: Sequence[EpisodeRecord], metric: str) -> np.ndarray:
+    k = _level_of(metric)
+    if k is not None:  # episodes of a task without a stage count: undefined
+        counts = [r.stages_completed for r in records]
+        return np.array([math.nan if c is None else 100.0 * (c >= k) for c in counts])
     if metric == "success":
         return np.array([100.0 * r.success for r in records])
     if metric == "execution_time_success":
@@ -84,9 +137,17 @@ def _episode_values(records: Sequence[EpisodeRecord], metric: str) -> np.ndarray
     return np.array([getattr(r, metric) for r in records], dtype=np.float64)
 
 
-def _check_metric(metric: str) -> MetricSpec:
+def metric_spec(metric: str) -> MetricSpec:
+    """How ``metric`` (one of :data:`METRICS` or a level metric ``succ_<k>``) is reported.
+
+    Raises:
+        ValueError: Another name (the message lists the valid ones).
+    """
+    k = _level_of(metric)
+    if k is not None:
+        return MetricSpec(metric, f"Succ-{k}", True, "%")
     if metric not in METRICS:
-        raise ValueError(f"metric must be one of {tuple(METRICS)}, got {metric!r}")
+        raise ValueError(f"metric must be one of {tuple(METRICS)} or succ_<k>, got {metric!r}")
     return METRICS[metric]
 
 
@@ -107,7 +168,8 @@ class CheckpointSummary:
         checkpoint_step: Training step of the checkpoint.
         length_unit: Length unit of the task.
         seeds: Sorted env seeds of the episodes.
-        values: Metric → mean over episodes with a defined value (``NaN`` if none).
+        values: Metric (:data:`METRICS`, then the task's level metrics) → mean over episodes
+            with a defined value (``NaN`` if none).
         n_nan: Metric → number of episodes whose value was ``NaN``.
         n_success: Number of successful episodes (denominator of the successes-only means).
     """
@@ -167,7 +229,7 @@ def summarise_checkpoints(records: Sequence[EpisodeRecord]) -> list[CheckpointSu
             duplicated = sorted({s for s in seeds if seeds.count(s) > 1})
             raise ValueError(f"checkpoint {name} has duplicated episode seeds {duplicated}")
         values, n_nan = {}, {}
-        for metric in METRICS:
+        for metric in (*METRICS, *task_level_metrics(key[0])):
             episode_values = _episode_values(group, metric)
             defined = episode_values[~np.isnan(episode_values)]
             values[metric] = float(defined.mean()) if defined.size else math.nan
@@ -213,7 +275,7 @@ def select_checkpoints(
         raise ValueError(f"rule must be one of {SELECTION_RULES}, got {rule!r}")
     if isinstance(k, bool) or not isinstance(k, int) or k < 1:
         raise ValueError(f"k must be a positive int, got {k!r}")
-    if not _check_metric(selection_metric).higher_is_better:
+    if not metric_spec(selection_metric).higher_is_better:
         raise ValueError(f"selection_metric must be higher-is-better, got {selection_metric!r}")
     if len(summaries) == 0:
         raise ValueError("summaries must not be empty")
@@ -342,7 +404,8 @@ def evaluate_protocol(
             for seed in sorted(by_seed)
         }
         metrics = {}
-        for metric, spec in METRICS.items():
+        for metric in checkpoints[0].values:
+            spec = metric_spec(metric)
             per_seed = {}
             for seed, chosen in selected.items():
                 values = np.array([c.values[metric] for c in chosen])
@@ -463,10 +526,10 @@ def protocol_relative_improvements(
         raise ValueError(f"no task has results for both {kan_variant!r} and {baseline_variant!r}")
     improvements = {}
     for metric in metrics:
-        spec = _check_metric(metric)
+        spec = metric_spec(metric)
         improvements[metric] = relative_improvement(
-            {t: results[(t, kan_variant)].metrics[metric].mean for t in tasks},
-            {t: results[(t, baseline_variant)].metrics[metric].mean for t in tasks},
+            {t: _mean(results[(t, kan_variant)], metric) for t in tasks},
+            {t: _mean(results[(t, baseline_variant)], metric) for t in tasks},
             higher_is_better=spec.higher_is_better,
             metric=metric,
         )
@@ -519,14 +582,14 @@ def render_table_markdown(
     """
     if not results:
         raise ValueError("results must not be empty")
-    specs = [_check_metric(metric) for metric in metrics]
+    specs = [metric_spec(metric) for metric in metrics]
     rules = {(r.rule, r.k) for r in results.values()}
     if len(rules) != 1:
         raise ValueError(f"results must share one selection rule, got {sorted(rules)}")
     tasks = sorted({task for task, _ in results})
     header = ["Task", "Method"]
     for spec in specs:
-        units = {results[key].metrics[spec.name].unit for key in results}
+        units = {r.metrics[spec.name].unit for r in results.values() if spec.name in r.metrics}
         suffix = f" ({units.pop()})" if len(units) == 1 else ""
         header.append(f"{spec.label}{suffix} {'↑' if spec.higher_is_better else '↓'}")
     if paper is not None:
@@ -541,7 +604,7 @@ def render_table_markdown(
             result = results.get((task, method))
             row = [task, method]
             for spec in specs:
-                if result is None:
+                if result is None or spec.name not in result.metrics:
                     row.append("—")
                 else:
                     stats = result.metrics[spec.name]
@@ -615,7 +678,13 @@ def _pair_ri(
     if kan is None or baseline is None:
         return math.nan
     return relative_improvement(
-        {task: kan.metrics[spec.name].mean},
-        {task: baseline.metrics[spec.name].mean},
+        {task: _mean(kan, spec.name)},
+        {task: _mean(baseline, spec.name)},
         higher_is_better=spec.higher_is_better,
     ).percent
+
+
+def _mean(result: ProtocolResult, metric: str) -> float:
+    """Across-seed mean of ``metric`` (``NaN`` where the result has none: another task's level)."""
+    stats = result.metrics.get(metric)
+    return math.nan if stats is None else stats.mean

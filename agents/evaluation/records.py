@@ -1,11 +1,14 @@
 """Per-episode evaluation records and their JSON (full) / CSV (scalars only) files.
 
 A record holds everything needed to re-aggregate an evaluation without rerunning rollouts: the
-outcome (success, score, time), the executed positions and the smoothness metrics computed from them
-with the settings (``v_ε``, speed gate) written next to them. A task with several end effectors
+outcome (success, score, time; the stages completed where the task counts them), the executed
+positions and the smoothness metrics computed from them with the settings (``v_ε``, speed gate)
+written next to them. A task with several end effectors
 (e.g. two arms) stores positions ``(N, E, 2|3)``; its curvature and DSJ fields are the mean over
 the E paths (:func:`~kan_policy.agents.evaluation.metrics.combine_path_metrics`), and
 ``path_metrics`` keeps each path's values (JSON files only; CSV files hold the scalars).
+``stages_completed`` is written only where it is set (JSON: the key; CSV: the column, when a
+record of the file has it), so files of other tasks, and those written before it, lack it.
 """
 
 from __future__ import annotations
@@ -69,6 +72,8 @@ class EpisodeRecord:
         path_metrics: With ``(N, E, 2|3)`` positions, metric name (``curvature``,
             ``curvature_gated``, ``curvature_arc_weighted``, ``dsj``) → its E per-path values;
             ``None`` for one end effector (and in CSV files).
+        stages_completed: Stages (e.g. subtasks) the episode completed (the task's outcome
+            rule); ``None`` for tasks that count none.
     """
 
     seed: int
@@ -94,6 +99,7 @@ class EpisodeRecord:
     task: str
     positions: np.ndarray | None = None
     path_metrics: Mapping[str, tuple[float, ...]] | None = None
+    stages_completed: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("seed", "steps", "checkpoint_step", "training_seed"):
@@ -103,6 +109,13 @@ class EpisodeRecord:
             object.__setattr__(self, name, int(value))
         if self.steps < 0:
             raise ValueError(f"EpisodeRecord.steps must be >= 0, got {self.steps}")
+        stages = self.stages_completed
+        if stages is not None:
+            if isinstance(stages, (bool, np.bool_)) or not isinstance(stages, (int, np.integer)):
+                raise TypeError(f"EpisodeRecord.stages_completed must be an int, got {stages!r}")
+            if stages < 0:
+                raise ValueError(f"EpisodeRecord.stages_completed must be >= 0, got {stages}")
+            object.__setattr__(self, "stages_completed", int(stages))
         if not isinstance(self.success, (bool, np.bool_)):
             raise TypeError(f"EpisodeRecord.success must be a bool, got {self.success!r}")
         object.__setattr__(self, "success", bool(self.success))
@@ -161,19 +174,24 @@ class EpisodeRecord:
         return TrajectoryMetricSettings(self.length_unit, self.speed_epsilon, self.min_speed, sigma)
 
     def scalars(self) -> dict[str, float | int | bool | str]:
-        """Every field except ``positions`` and ``path_metrics``, plus ``log10_dsj``."""
+        """Every field except ``positions`` and ``path_metrics``, plus ``log10_dsj``.
+
+        ``stages_completed`` is left out when it is ``None``.
+        """
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         values.pop("positions")
         values.pop("path_metrics")
+        if self.stages_completed is None:
+            values.pop("stages_completed")
         values["log10_dsj"] = self.log10_dsj
         return values
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, EpisodeRecord):
             return NotImplemented
-        same_scalars = all(
-            _same_value(a, b)
-            for a, b in zip(self.scalars().values(), other.scalars().values(), strict=True)
+        mine, theirs = self.scalars(), other.scalars()
+        same_scalars = mine.keys() == theirs.keys() and all(
+            _same_value(mine[name], theirs[name]) for name in mine
         )
         same_paths = _same_path_metrics(self.path_metrics, other.path_metrics)
         if self.positions is None or other.positions is None:
@@ -196,8 +214,13 @@ _FLOAT_FIELDS = (
     "inference_latency_ms",
 )
 _INT_FIELDS = ("seed", "steps", "checkpoint_step", "training_seed")
+#: The optional scalar field: absent from the files of tasks that count no stages.
+STAGES_FIELD = "stages_completed"
+#: The scalar fields every records file holds.
 SCALAR_FIELDS: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(EpisodeRecord) if f.name not in ("positions", "path_metrics")
+    f.name
+    for f in dataclasses.fields(EpisodeRecord)
+    if f.name not in ("positions", "path_metrics", STAGES_FIELD)
 )
 #: The record fields the trajectory metrics fill (one value; per path in ``path_metrics``).
 _METRIC_FIELDS = ("curvature", "curvature_gated", "curvature_arc_weighted", "dsj")
@@ -251,6 +274,7 @@ def build_episode_record(
     training_seed: int,
     variant: str,
     task: str,
+    stages_completed: int | None = None,
 ) -> EpisodeRecord:
     """Compute the trajectory metrics of one episode and wrap everything in a record.
 
@@ -270,6 +294,7 @@ def build_episode_record(
         training_seed: Training-run seed.
         variant: Method name (``"KP-C"`` …).
         task: Task name.
+        stages_completed: Stages the episode completed (``None``: the task counts none).
 
     Returns:
         The record, with positions stored.
@@ -294,6 +319,7 @@ def build_episode_record(
         variant=variant,
         task=task,
         positions=np.asarray(positions, dtype=np.float64),
+        stages_completed=stages_completed,
     )
 
 
@@ -316,6 +342,7 @@ def build_task_episode_record(
         success=outcome.success,
         score=outcome.score,
         progress_max=outcome.progress_max,
+        stages_completed=outcome.stages_completed,
         dt=spec.control_dt,
         settings=task_metric_settings(spec),
         **fields,
@@ -387,6 +414,10 @@ def _record_from_mapping(values: dict, with_positions: bool) -> EpisodeRecord:
             kwargs[name] = _parse_bool(value)
         else:
             kwargs[name] = value
+    stages = values.get(STAGES_FIELD)  # absent from files of other tasks and older files
+    kwargs[STAGES_FIELD] = (
+        None if stages is None or stages == "" else _parse_int(STAGES_FIELD, stages)
+    )
     if with_positions:
         positions = values.get("positions")
         kwargs["positions"] = None if positions is None else np.asarray(positions, dtype=np.float64)
@@ -514,8 +545,9 @@ def save_records_csv(records: Sequence[EpisodeRecord], path: str | Path) -> Path
     records = _check_records(records)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    stages = [STAGES_FIELD] if any(r.stages_completed is not None for r in records) else []
     with path.open("w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=[*SCALAR_FIELDS, "log10_dsj"])
+        writer = csv.DictWriter(file, fieldnames=[*SCALAR_FIELDS, *stages, "log10_dsj"])
         writer.writeheader()
         for record in records:
             writer.writerow(

@@ -62,11 +62,16 @@ def check_subtasks(names: Iterable[str], what: str = "subtasks") -> tuple[str, .
 
 
 def kitchen_outcome(info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
-    """Outcome of a kitchen episode: success as the env reports it, score = completed / 7."""
-    completed = np.asarray(info["num_completed"])
+    """Outcome of a kitchen episode from ``is_success`` and ``num_completed``, ``(T,)`` each.
+
+    Success as the env reports it; ``stages_completed`` = the most subtasks completed at any
+    step (0..7), score = that / 7.
+    """
+    completed = int(np.asarray(info["num_completed"]).max(initial=0))
     return EpisodeOutcome(
         success=bool(np.asarray(info["is_success"]).any()),
-        score=float(completed.max(initial=0)) / len(SUBTASKS),
+        score=completed / len(SUBTASKS),
+        stages_completed=completed,
     )
 
 
@@ -116,5 +121,8 @@ TASK = register_task(
         ),
         # Diffusion Policy's low-dim kitchen runs execute 8 of 16 actions on D4RL's 566 demos.
         training_defaults={"policy.n_action_steps": 8, "data.episodes": 566},
+        stage_count=len(SUBTASKS),
+        # The paper's Table I: Succ-1 .. Succ-5 (an episode ends after 5 subtasks).
+        success_levels=tuple(range(1, TERMINATE_AFTER + 1)),
     )
 )
