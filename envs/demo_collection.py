@@ -176,6 +176,20 @@ def expert_policy_spec(env_id: str, source: str = EXPERT_SOURCE) -> PolicySpec:
     return PolicySpec(expert, getattr(expert, "__name__", type(expert).__name__), expert.VERSION)
 
 
+def default_collection_identity(
+    env_id: str, seed: int, source: str = EXPERT_SOURCE
+) -> dict[str, Any]:
+    """The ``collection`` settings `collect_demos` records when only its seed is given.
+
+    A dataset whose recorded settings differ was made by another expert version or in another
+    collection env (e.g. before the task's ``demos.env_kwargs`` changed).
+    """
+    task = get_task(env_id)
+    policy = expert_policy_spec(env_id, source)
+    env_kwargs = dict(task.demos.env_kwargs)
+    return _CollectionConfig(env_id, task, seed, policy, None, env_kwargs, source).identity()
+
+
 def collect_demos_command(
     env_id: str,
     episodes: int | None,

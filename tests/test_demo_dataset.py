@@ -340,8 +340,9 @@ def test_pusht_expert_round_trip(tmp_path):
     np.testing.assert_allclose(
         rows["observation"][:, 4], rows["state"][:, 4] % (2 * np.pi), atol=1e-4
     )
-    # Replaying the recorded actions from the recorded seeds reproduces the episodes.
-    env = gym.make("KP/PushT-v0")
+    # Replaying the recorded actions from the recorded seeds, in the env they were collected
+    # in, reproduces the episodes.
+    env = gym.make("KP/PushT-v0", **meta["collection"]["env_kwargs"])
     first = slice(0, meta["episode_lengths"][0])
     obs, _ = env.reset(seed=meta["episode_seeds"][0])
     for action in rows["action"][first]:

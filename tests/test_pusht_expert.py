@@ -90,3 +90,30 @@ def test_bad_arguments():
         PushTExpert(n_candidates=0)
     with pytest.raises(ValueError, match="tie_margin"):
         PushTExpert(tie_margin=-1)
+
+
+def test_expert_aims_at_the_envs_termination_coverage():
+    # An env that ends episodes later than success (0.95) makes the expert push further: the
+    # episode crosses 0.95 (is_success) before its last step and ends above the env's bar.
+    aim = 0.98
+    env = gym.make("KP/PushTKeypoints-v0", termination_coverage=aim)
+    for seed in QUICK_SEEDS[:3]:
+        obs, _ = env.reset(seed=seed)
+        expert = PushTExpert(seed=seed)
+        expert.reset(env)
+        coverage, success = [], []
+        terminated = truncated = False
+        while not (terminated or truncated):
+            obs, _, terminated, truncated, info = env.step(expert.act(obs, env))
+            coverage.append(info["coverage"])
+            success.append(info["is_success"])
+        assert terminated and coverage[-1] > aim, (seed, coverage[-5:])
+        first = int(np.argmax(success))
+        assert coverage[first] > 0.95 and first < len(coverage) - 1  # succeeded earlier
+        assert not any(c > aim for c in coverage[:-1])
+
+
+@pytest.mark.parametrize("bad", [0.9, 1.0, "0.98", True])
+def test_termination_coverage_is_validated(bad):
+    with pytest.raises(ValueError, match="termination_coverage"):
+        gym.make("KP/PushT-v0", termination_coverage=bad)

@@ -192,6 +192,24 @@ def test_batch_not_divisible_by_processes_fails_before_anything_runs(data_root, 
     assert not (tmp_path / "run").exists()
 
 
+def test_dataset_of_an_older_expert_or_collection_env_is_refused(tmp_path):
+    # E.g. demonstrations collected before the task's collection env changed: same episodes
+    # and seed, other recorded settings. Training on them must be asked for explicitly.
+    from omegaconf import OmegaConf
+
+    from kan_policy.agents.training.run_setup import check_demonstrations_match
+    from kan_policy.envs.demo_collection import default_collection_identity
+
+    cfg = OmegaConf.create({"env": ENV_ID, "data": {"episodes": 3, "collect_seed": 0}})
+    current = default_collection_identity(ENV_ID, 0)
+    metadata = {"source": "expert", "n_episodes": 3, "seed": 0, "collection": current}
+    check_demonstrations_match(metadata, cfg, tmp_path / "d")  # today's settings: accepted
+    stale = {**current, "env_kwargs": {}, "policy_version": "1"}
+    with pytest.raises(ValueError, match="expert or its collection env changed") as err:
+        check_demonstrations_match({**metadata, "collection": stale}, cfg, tmp_path / "d")
+    assert "--overwrite" in str(err.value) and f"data.path={tmp_path / 'd'}" in str(err.value)
+
+
 def test_dataset_of_other_collection_settings_fails_before_anything_runs(tmp_path):
     # As left by an earlier collection of 3 episodes with seed 0; the config asks for 7.
     _write_synthetic_pusht_dataset(tmp_path / "data", metadata_fields={"seed": 0})

@@ -32,7 +32,7 @@ from kan_policy.agents.training.assembly import TrainingSettings
 from kan_policy.agents.training.config_schema import FAMILY_SECTIONS, DataConfig, PolicyConfig
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets, scripted_sources
-from kan_policy.envs.demo_collection import collect_demos_command
+from kan_policy.envs.demo_collection import collect_demos_command, default_collection_identity
 from kan_policy.envs.task_registry import get_task
 
 VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
@@ -108,12 +108,21 @@ def check_demonstrations_match(metadata: dict[str, Any], cfg: DictConfig, path: 
     if source not in scripted_sources(cfg.env) or "seed" not in metadata:
         return  # imported or hand-made data: the collection settings do not describe it
     found = (int(metadata["n_episodes"]), int(metadata["seed"]))
-    if found == (cfg.data.episodes, cfg.data.collect_seed):
-        return
-    episodes, seed = found
     command = collect_demos_command(
         cfg.env, cfg.data.episodes, cfg.data.collect_seed, path.parent, source
     )
+    if found == (cfg.data.episodes, cfg.data.collect_seed):
+        recorded = metadata.get("collection")
+        expected = default_collection_identity(cfg.env, cfg.data.collect_seed, source)
+        if recorded is None or recorded == expected:
+            return
+        raise ValueError(
+            f"{path} was collected with settings {recorded}, but today's {source} collection "
+            f"of {cfg.env} uses {expected} (the expert or its collection env changed since). "
+            f"Regenerate it with:\n  {command} --overwrite\nor train on it as it is with "
+            f"data.path={path}"
+        )
+    episodes, seed = found
     raise ValueError(
         f"{path} holds {episodes} {source} episodes collected with seed {seed}, but the config "
         f"asks for data.episodes={cfg.data.episodes} data.collect_seed={cfg.data.collect_seed}. "

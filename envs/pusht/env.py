@@ -209,8 +209,9 @@ class PushTEnv(gym.Env, EzPickle):
 
     ## Episode End
     ### Termination
-    `coverage > 0.95`. Stepping after termination raises `gymnasium.error.ResetNeeded`, as does
-    stepping before the first reset.
+    `coverage > termination_coverage` (default 0.95, the success threshold; a higher one lets
+    the scripted expert push the T further home, see `PushTExpert`). Stepping after
+    termination raises `gymnasium.error.ResetNeeded`, as does stepping before the first reset.
     ### Truncation
     Never by the env (`truncated=False`); `gym.make` adds `TimeLimit(300)` (DP's `max_steps`).
 
@@ -232,6 +233,7 @@ class PushTEnv(gym.Env, EzPickle):
     | render_size | int           | 96        | side of the square rendered image (px) |
     | damping     | float or None | None      | pymunk space damping; None gives DP's 0.0 |
     | legacy      | bool          | True      | DP's legacy position-then-angle state setting |
+    | termination_coverage | float | 0.95 | episode ends at coverage above it, in [0.95, 1) |
 
     Pickling (`EzPickle`) keeps the constructor arguments only, not the simulation: an unpickled
     env needs `reset()` before `step()`.
@@ -260,8 +262,11 @@ class PushTEnv(gym.Env, EzPickle):
         render_size: int = 96,
         damping: float | None = None,
         legacy: bool = True,
+        termination_coverage: float = SUCCESS_THRESHOLD,
     ) -> None:
-        EzPickle.__init__(self, obs_type, render_mode, render_size, damping, legacy)
+        EzPickle.__init__(
+            self, obs_type, render_mode, render_size, damping, legacy, termination_coverage
+        )
         if obs_type not in ("state", "keypoints"):
             raise ValueError(f"obs_type must be 'state' or 'keypoints', got {obs_type!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -275,11 +280,21 @@ class PushTEnv(gym.Env, EzPickle):
             raise ValueError(f"damping must be None or a float >= 0, got {damping!r}")
         if not isinstance(legacy, bool):
             raise TypeError(f"legacy must be a bool, got {type(legacy).__name__}")
+        if not (
+            isinstance(termination_coverage, int | float)
+            and not isinstance(termination_coverage, bool)
+            and SUCCESS_THRESHOLD <= termination_coverage < 1.0
+        ):
+            raise ValueError(
+                f"termination_coverage must be a float in [{SUCCESS_THRESHOLD}, 1), "
+                f"got {termination_coverage!r}"
+            )
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.render_size = render_size
         self.damping = DEFAULT_DAMPING if damping is None else float(damping)
         self.legacy = legacy
+        self.termination_coverage = float(termination_coverage)
 
         ws = float(WORKSPACE_SIZE)
         self.action_space = spaces.Box(0.0, ws, shape=(2,), dtype=np.float32)
@@ -458,7 +473,7 @@ class PushTEnv(gym.Env, EzPickle):
         self._simulate(target)
         block_pose = self._block_pose()
         coverage = block_goal_coverage(block_pose)
-        terminated = coverage > SUCCESS_THRESHOLD
+        terminated = coverage > self.termination_coverage
         self._terminated = terminated
         reward = float(np.clip(coverage / SUCCESS_THRESHOLD, 0.0, 1.0))
         return (

@@ -97,12 +97,14 @@ class PushTExpert:
        pose error ``|centre-of-gravity offset| px + 110 px/rad * |angle error|`` plus 50 x
        the coverage deficit ``1 - coverage`` (the pose error alone ranks near-goal poses badly:
        some of error 6 reach coverage 0.95, others of error 4 do not), plus a small per-step
-       cost that fades out near the goal; a plan that reaches success (coverage > 0.95) wins
-       outright, the quickest first. If no plan beats the current pose, a fresh batch is
-       drawn (up to 3 batches); then shallower versions (60 / 35 / 15 % of the depth past
-       contact) of the most promising pushes are tried, because near the goal the good
-       pushes tend to overshoot; if still nothing improves and the agent touches the T, it
-       backs off 20 px instead of making the pose worse, and decides again.
+       cost that fades out near the goal; a plan that reaches the env's termination coverage
+       (0.95 = success by default; an env made with a higher one gets demonstrations that push
+       the T past the threshold: measured no better for training, see README) wins outright,
+       the quickest first. If no plan beats the current pose, a fresh batch is drawn (up to 3
+       batches); then shallower versions (60 / 35 / 15 % of the depth past contact) of the
+       most promising pushes are tried, because near the goal the good pushes tend to
+       overshoot; if still nothing improves and the agent touches the T, it backs off 20 px
+       instead of making the pose worse, and decides again.
     4. **Choice.** Among plans within ``tie_margin`` (scaled down near the goal) of the best
        one it picks at random, so episodes differ in which side and which edge the T is pushed
        from (multimodal data), then executes the chosen plan's targets one per step and
@@ -144,11 +146,16 @@ class PushTExpert:
         self._queue: list[np.ndarray] = []
         self._sent: list[np.ndarray] = []  # the last two targets, oldest first
         self._speed = 1.0
+        self._aim = SUCCESS_THRESHOLD
 
     # --- public API ---------------------------------------------------------------------------
     def reset(self, env: gym.Env) -> None:
-        """Start a new episode (``env`` has just been reset); draws this episode's speed."""
-        del env  # the state is read on every decision
+        """Start a new episode (``env`` has just been reset); draws this episode's speed.
+
+        Plans aim at the env's ``termination_coverage`` (>= the success threshold), so an
+        env that ends episodes later makes the expert push the T further home.
+        """
+        self._aim = float(getattr(env.unwrapped, "termination_coverage", SUCCESS_THRESHOLD))
         self._queue = []
         self._sent = []
         self._speed = float(self._rng.uniform(0.8, 1.25))
@@ -278,7 +285,7 @@ class PushTExpert:
             pose = planner.simulate(target)
             # Only poses close to the goal can succeed: skip the polygon intersection elsewhere.
             close = _pose_error(pose) < _SUCCESS_POSSIBLE
-            if close and block_goal_coverage(pose) > SUCCESS_THRESHOLD:
+            if close and block_goal_coverage(pose) > self._aim:
                 return -1000.0 + k
         step_cost = 0.1 * min(1.0, error / 50.0)
         return _pose_cost(pose, block_goal_coverage(pose)) + step_cost * len(targets)
