@@ -10,14 +10,20 @@ from kan_policy.envs import get_task
 from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
 from kan_policy.envs.kitchen.env import subtask_distance
 from kan_policy.envs.kitchen.expert import KitchenExpert
-from kan_policy.envs.kitchen.task import ENV_ID, EXPERT_SUBTASKS, MAX_EPISODE_STEPS
+from kan_policy.envs.kitchen.task import (
+    ENV_ID,
+    EXPERT_SUBTASKS,
+    MAX_EPISODE_STEPS,
+    SUBTASKS,
+    TERMINATE_AFTER,
+)
 
 
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
         ({"subtasks": ["toaster"]}, "toaster.*valid"),
-        ({"subtasks": ["microwave"]}, "no plan for.*microwave"),
+        ({"subtasks": ["kettle"]}, "no plan for.*kettle"),
         ({"n_subtasks": 0}, "n_subtasks"),
     ],
 )
@@ -29,6 +35,10 @@ def test_bad_subtasks_are_refused(kwargs, message):
 def test_orders_are_random_and_seeded():
     orders = {KitchenExpert(seed).order for seed in range(20)}
     assert len(orders) > 5 and all(sorted(o) == sorted(EXPERT_SUBTASKS) for o in orders)
+    assert {o[0] for o in orders} == {"microwave"}  # it leads (see the expert's docstring)
+    fewer = {KitchenExpert(seed, n_subtasks=2).order for seed in range(20)}
+    assert all(len(o) == 2 for o in fewer) and any("microwave" not in o for o in fewer)
+    assert all(o[0] == "microwave" for o in fewer if "microwave" in o)
     assert KitchenExpert(3).order == KitchenExpert(3).order
     assert expert_policy_spec(ENV_ID).version == KitchenExpert.VERSION
 
@@ -61,18 +71,29 @@ def test_a_knob_is_grasped_and_turned_past_its_threshold():
     assert subtask_distance(info["qpos"], "bottom burner") > 0.8  # the knob below is untouched
 
 
-@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_microwave_door_is_swung_open(seed):
+    env = gym.make(ENV_ID, terminate_after=1)
+    success, columns = run_episode(env, KitchenExpert(seed, subtasks=["microwave"]), seed)
+    env.close()
+    assert success and columns["next.completed"][-1][SUBTASKS.index("microwave")]
+    assert len(columns["action"]) < 80
+
+
 def test_a_whole_demonstration_succeeds():
     task = get_task(ENV_ID)
     env = gym.make(ENV_ID, **task.demos.env_kwargs)
-    success, columns = run_episode(env, KitchenExpert(500001), 500001)
+    expert = KitchenExpert(500001)
+    success, columns = run_episode(env, expert, 500001)
     env.close()
-    assert success and columns["next.num_completed"][-1] == len(EXPERT_SUBTASKS)
+    assert len(expert.order) == TERMINATE_AFTER
+    assert success and columns["next.num_completed"][-1] == TERMINATE_AFTER
+    assert len(columns["action"]) < MAX_EPISODE_STEPS
 
 
 @pytest.mark.slow
 def test_demonstrations_succeed_with_time_to_spare():
-    """10 tuning seeds: all complete the 4 subtasks well inside the 280-step limit."""
+    """10 tuning seeds: all complete the 5 subtasks well inside the 280-step limit."""
     task = get_task(ENV_ID)
     env = gym.make(ENV_ID, **task.demos.env_kwargs)
     lengths = []

@@ -106,7 +106,8 @@ class ArmIK:
         """Site position (3,) and rotation (3, 3) at the model configuration ``qpos``."""
         self.data.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, self.data)
-        return self.data.site_xpos[self.site].copy(), self.data.site_xmat[self.site].reshape(3, 3)
+        rotation = self.data.site_xmat[self.site].reshape(3, 3).copy()  # not a view: reused
+        return self.data.site_xpos[self.site].copy(), rotation
 
     def solve(
         self,
@@ -155,6 +156,7 @@ class Segment:
             when the segment starts (free-space travel: smooth and always feasible).
         settle: After ``steps``, hold the end pose up to this many more steps until the arm has
             caught up with it (every joint within the expert's tolerance) or ``done()``.
+        via: Optional arm joints (7,) a joint-space move passes through halfway (`via_curve`).
     """
 
     path: PosePath | None
@@ -163,3 +165,10 @@ class Segment:
     done: Callable[[], bool] | None = None
     joints: np.ndarray | None = None
     settle: int = 0
+    via: np.ndarray | None = None
+
+
+def via_curve(start: np.ndarray, via: np.ndarray, end: np.ndarray, s: float) -> np.ndarray:
+    """The quadratic Bézier from ``start`` to ``end`` that passes through ``via`` at ``s = 0.5``."""
+    control = 2.0 * via - 0.5 * (start + end)
+    return (1.0 - s) ** 2 * start + 2.0 * s * (1.0 - s) * control + s**2 * end

@@ -19,6 +19,7 @@ from kan_policy.envs.kitchen.arm_control import (
     line,
     minimum_jerk,
     rotation_about,
+    via_curve,
 )
 from kan_policy.envs.kitchen.env import (
     BONUS_THRESH,
@@ -29,6 +30,7 @@ from kan_policy.envs.kitchen.task import (
     CONTROL_DT,
     EXPERT_SUBTASKS,
     ROBOT_QPOS_DIM,
+    TERMINATE_AFTER,
     check_subtasks,
 )
 
@@ -45,17 +47,26 @@ SPEED_FRACTION = 1.0
 #: (they lag at their force limit, a settle segment waits for them), so it takes about as
 #: long as the arm needs.
 TRAVEL_SPEED_FRACTION = 2.0
-APPROACH_SPEED_FRACTION = 1.0  # the straight moves in and out, clear of contact
+APPROACH_SPEED_FRACTION = 1.3  # the straight moves in and out, clear of contact
 SOLVED = 0.002  # IK pose error (m, weighted rad) below which a solution counts as exact
 #: The episode's speed factor (it scales all durations but the knob's) is drawn from this range.
 SPEED_RANGE = (1.0, 1.3)
 KNOB_SPEED = 1.5  # rad/s: peak knob speed of the twist (the knob's damping resists it)
 #: Most extra steps holding a segment's end for the arm to catch up: after a travel, after a
-#: move in and after a manipulation; and the joint error (rad) that counts as caught up.
-SETTLE_STEPS, APPROACH_SETTLE, ACTION_SETTLE, SETTLE_TOLERANCE = 15, 4, 8, 0.03
+#: move in and after a manipulation; and the end-effector lag (m) that counts as caught up.
+SETTLE_STEPS, APPROACH_SETTLE, ACTION_SETTLE, SETTLE_DISTANCE = 15, 1, 8, 0.025
+CLOSE_STEPS, RELEASE_STEPS = 3, 2  # the fingers closing on a handle, opening to let go
 SLIDE_PULL = 0.18  # m: the slide cabinet's pull (it passes at 0.07 m, let go at 0.12 m)
 INTEGRAL_GAIN, MAX_BIAS = 0.3, 0.15  # per step, rad
 INTEGRAL_ZONE = 0.15  # rad: joints further off their target do not integrate
+#: The microwave handle is grasped with the approach axis pitched this far (rad) below
+#: horizontal: a level gripper reaches the low handle only with joint 2 at its limit.
+MICROWAVE_PITCH = -0.6
+#: Random orders start with this subtask when they include it (see the class docstring).
+FIRST_SUBTASK = "microwave"
+#: Travels to and from this subtask pass through a pose halfway between their ends, pulled
+#: back from the wall to at most this world y (m).
+VIA_SUBTASK, VIA_Y = "microwave", 0.30
 PRE_DISTANCE = 0.07  # m: the pre-contact pose lies this far back along the approach axis
 BACK_OFF = 0.06  # m: the retreat along the approach axis before a travel (clear of the wall)
 COMPLETION_MARGIN = 0.05  # qpos units inside BONUS_THRESH before letting go
@@ -69,31 +80,42 @@ SEEDS = (
 
 
 class KitchenExpert:
-    """Scripted kitchen expert: 4 subtasks (`EXPERT_SUBTASKS`) in a random order per episode.
+    """Scripted kitchen expert: 5 subtasks (`EXPERT_SUBTASKS`), the microwave first.
+
+    A default episode does `TERMINATE_AFTER` (5) of `EXPERT_SUBTASKS` (bottom burner, top
+    burner, light switch, slide cabinet, microwave): the microwave, then the other four in a
+    random order (24 orders). The microwave leads because it is reliable only from the start
+    pose: reached from a knob or the slide cabinet at the wall, the arm arrives at its low
+    handle lagging or bumps the door and the grasp misses (measured: see README).
 
     Each subtask is a short plan of timed segments (`arm_control.Segment`) built from the live
     simulator state when the subtask starts: back off 6 cm along the gripper's approach axis,
     travel in joint space to a pre-contact pose 7 cm in front of the target (the IK solution
     chosen among several start configurations and both 180-degree rolls of the gripper: among
     those that also reach the end of the motion that follows, the one the travel reaches
-    soonest), hold until the servos have caught up, move in, then act: grasp the slide
-    cabinet's handle and pull it along the slide; push the light switch's lever sideways with
-    the closed fingertips; close the fingers across a burner knob's fin (its collision box,
-    read from the simulator; the tips planned 4 mm short of the knob's base disc) and turn the
-    gripper rigidly with the knob about the knob's joint axis to the goal angle. Each motion
-    ends early once its subtask is complete (0.05 inside ``BONUS_THRESH``; a knob 0.2 inside),
-    or holds its end until the arm has caught up; then the fingers open. Every segment is
-    timed with a minimum-jerk profile (bell-shaped speed, zero at both ends) whose peak joint
-    speed is set from each joint's damping-limited speed (servo force limit / joint damping,
-    from the model): contact motions and the moves in and out at that speed, free-space travel
-    planned at twice it (the servos lag at their force limit and the hold waits for them), the
-    knob turn at most 1.5 rad/s; the episode's speed factor (1.0-1.3x) scales all durations but
-    the knob limit. Each step the pose on the path becomes arm joints by damped least squares
+    soonest), hold until the end effector lags its target by less than 2.5 cm, move in, then
+    act: grasp the slide cabinet's handle and pull it along the slide; push the light switch's
+    lever sideways with the closed fingertips; close the fingers across a burner knob's fin
+    (its collision box, read from the simulator; the tips planned 4 mm short of the knob's
+    base disc) and turn the gripper rigidly with the knob about the knob's joint axis to the
+    goal angle; grasp the microwave's handle (``microhandle_site``) with the approach axis
+    pitched 0.6 rad below horizontal and swing it about the door's hinge towards the goal
+    angle. A travel to or from the microwave passes halfway through a pose pulled back from
+    the wall (world y at most 0.3 m; a quadratic Bézier in joint space), clear of the door,
+    its handle and the light switch. Each motion ends early once its subtask is complete
+    (0.05 inside ``BONUS_THRESH``; a knob 0.2 inside), or holds its end until the arm has
+    caught up; then the fingers open. Every segment is timed with a minimum-jerk profile
+    (bell-shaped speed, zero at both ends) whose peak joint speed is set from each joint's
+    damping-limited speed (servo force limit / joint damping, from the model): contact
+    motions at that speed, the moves in and out at 1.3 times it, free-space travel planned at
+    twice it (the servos lag at their force limit and the hold waits for them), the knob turn
+    at most 1.5 rad/s; the episode's speed factor (1.0-1.3x) scales all durations but the
+    knob limit. Each step the pose on the path becomes arm joints by damped least squares
     (`ArmIK`, warm-started from the last solution), plus an integral term on the joint error
     (it cancels the servos' sag under gravity; paused during joint-space travel and for joints
     more than 0.15 rad off); the action is the joint velocity that makes the env's position
-    target ``q_obs + 2 a dt`` equal to those joints. No plan yet for the microwave, the hinge
-    cabinet and the kettle (see README).
+    target ``q_obs + 2 a dt`` equal to those joints. No plan yet for the hinge cabinet and the
+    kettle (see README).
 
     It reads privileged state (``env.unwrapped.model/data``), so it needs a
     `~kan_policy.envs.kitchen.env.KitchenEnv` (either observation type).
@@ -101,21 +123,21 @@ class KitchenExpert:
     Args:
         seed: Seed of the random order and speed (None: fresh entropy).
         subtasks: The subtasks, in order (names of `EXPERT_SUBTASKS`); default: ``n_subtasks``
-            of `EXPERT_SUBTASKS` in a random order.
+            of `EXPERT_SUBTASKS` in a random order (the microwave first if drawn).
         n_subtasks: How many subtasks a random order has.
 
     Raises:
         ValueError: An unknown subtask, or one the expert has no plan for.
     """
 
-    VERSION = "2"
+    VERSION = "3"
 
     def __init__(
         self,
         seed: int | None = None,
         *,
         subtasks: Sequence[str] | None = None,
-        n_subtasks: int = len(EXPERT_SUBTASKS),
+        n_subtasks: int = TERMINATE_AFTER,
     ) -> None:
         self.rng = np.random.default_rng(seed)
         if subtasks is not None:
@@ -130,7 +152,8 @@ class KitchenExpert:
                 raise ValueError(
                     f"n_subtasks must be in 1..{len(EXPERT_SUBTASKS)}, got {n_subtasks!r}"
                 )
-            self.order = tuple(self.rng.permutation(EXPERT_SUBTASKS)[:n_subtasks].tolist())
+            drawn = self.rng.permutation(EXPERT_SUBTASKS)[:n_subtasks].tolist()
+            self.order = tuple(sorted(drawn, key=lambda name: name != FIRST_SUBTASK))
         self.speed = float(self.rng.uniform(SPEED_RANGE[0], SPEED_RANGE[1]))
 
     # --- episode ----------------------------------------------------------------------------
@@ -139,6 +162,7 @@ class KitchenExpert:
         sim = env.unwrapped
         self.model, self.data = sim.model, sim.data
         self.ik = ArmIK(self.model, self.data.qpos[:ARM_DOF].copy(), posture_gain=0.0)
+        self.eef = self.ik.site
         # Peak joint speeds of the plans (rad/s): each arm servo's force limit over its joint's
         # damping, the speed where the servo can no longer drive the joint.
         actuators = [
@@ -150,6 +174,8 @@ class KitchenExpert:
         self.arm = self.data.qpos[:ARM_DOF].copy()
         self.bias = np.zeros(ARM_DOF)
         self.pending = deque(self.order)
+        self.previous: str | None = None
+        self.via_travel = False
         self.segments: deque[Segment] = deque()
         self.current: Segment | None = None
         self.t = 0
@@ -163,7 +189,9 @@ class KitchenExpert:
             self.t += 1
             s = minimum_jerk(self.t / segment.steps)  # 1 while a segment's end is held
             grip = segment.grip
-            if segment.joints is not None:
+            if segment.via is not None:
+                self.arm = via_curve(self.start_arm, segment.via, segment.joints, s)
+            elif segment.joints is not None:
                 self.arm = self.start_arm + s * (segment.joints - self.start_arm)
             else:
                 position, rotation = segment.path(s)
@@ -190,7 +218,10 @@ class KitchenExpert:
             elif self.t < current.steps:
                 finished = False
             else:
-                caught_up = np.abs(self.arm - self.data.qpos[:ARM_DOF]).max() < SETTLE_TOLERANCE
+                qpos = self.data.qpos.copy()
+                qpos[:ARM_DOF] = self.arm
+                lag = self.ik.pose(qpos)[0] - self.data.site_xpos[self.eef]
+                caught_up = float(np.linalg.norm(lag)) < SETTLE_DISTANCE
                 finished = caught_up or self.t >= current.steps + current.settle
             if not finished:
                 return current
@@ -318,18 +349,34 @@ class KitchenExpert:
     def _travel(self, arm: np.ndarray, grip: float) -> list[Segment]:
         """Back off `BACK_OFF` along the gripper's approach axis, then travel to ``arm``.
 
-        The travel is in joint space; its end is held until the servos have caught up.
+        The travel is in joint space (through a via pose pulled back to `VIA_Y` when it goes to
+        or from `VIA_SUBTASK`); its end is held until the servos have caught up.
         """
-        here, r_here = self.ik.pose(np.concatenate([self.arm, self.data.qpos[ARM_DOF:]]))
+        qpos = self.data.qpos.copy()
+        qpos[:ARM_DOF] = self.arm
+        here, r_here = self.ik.pose(qpos)
         back = here - BACK_OFF * r_here[:, 2]
         retreat = line(here, back, r_here, r_here)
+        via, change = None, np.abs(arm - self.arm)
+        if self.via_travel:
+            qpos[:ARM_DOF] = arm
+            there, r_there = self.ik.pose(qpos)
+            point = 0.5 * (back + there)
+            point[1] = min(point[1], VIA_Y)
+            qpos[:ARM_DOF] = 0.5 * (self.arm + arm)
+            via, _ = self.ik.solve(qpos, point, r_there, iterations=100)
+            change = np.abs(via - self.arm) + np.abs(arm - via)
         return [
             Segment(
                 retreat, self._path_steps(retreat, self.arm, 3, APPROACH_SPEED_FRACTION), self.grip
             ),
             # Joint speeds are planned from the back-off's end (about the current joints).
             Segment(
-                None, self._joint_steps(arm - self.arm, 8, TRAVEL_SPEED_FRACTION), grip, joints=arm
+                None,
+                self._joint_steps(change, 8, TRAVEL_SPEED_FRACTION),
+                grip,
+                joints=arm,
+                via=via,
             ),
             Segment(None, 1, grip, joints=arm, settle=SETTLE_STEPS),  # let the servos catch up
         ]
@@ -371,15 +418,18 @@ class KitchenExpert:
         segments = [
             *self._travel(arm, OPEN),
             self._approach(pre, grasp, arm, rotation, OPEN),
-            Segment(line(grasp, grasp, rotation, rotation), 5, CLOSED),
+            Segment(line(grasp, grasp, rotation, rotation), CLOSE_STEPS, CLOSED),
         ]
         return segments, motion(grasp, rotation), at_grasp
 
     def _plan(self, subtask: str) -> list[Segment]:
         if subtask_distance(self.data.qpos, subtask) < BONUS_THRESH:
             return []
+        # The open microwave door and its low handle: travels to and from it go round in front.
+        self.via_travel = VIA_SUBTASK in (subtask, self.previous)
+        self.previous = subtask
         plan = getattr(self, "_plan_" + subtask.replace(" ", "_"))(subtask)
-        return [*plan, Segment(None, 3, OPEN)]  # let go where the motion ended
+        return [*plan, Segment(None, RELEASE_STEPS, OPEN)]  # let go where the motion ended
 
     def _plan_slide_cabinet(self, subtask: str) -> list[Segment]:
         shift = SLIDE_PULL * self._joint("slide_cabinet")[1]
@@ -431,6 +481,23 @@ class KitchenExpert:
 
     def _plan_top_burner(self, subtask: str) -> list[Segment]:
         return self._knob(subtask, "knob_Joint_4")
+
+    def _plan_microwave(self, subtask: str) -> list[Segment]:
+        """Grasp the door's handle from above-front and swing it about the door hinge."""
+        joint_id = self._id(mujoco.mjtObj.mjOBJ_JOINT, "microwave")
+        pivot, axis = self._joint("microwave")
+        angle = float(self.data.qpos[self.model.jnt_qposadr[joint_id]])
+        turn = OBS_ELEMENT_GOALS[subtask][0] - angle
+        pitch = rotation_about(np.array([0.0, 1.0, 0.0]), MICROWAVE_PITCH)
+        rotation = rotation_about(axis, angle) @ FORWARD @ pitch
+        segments, path, arm = self._grasp_handle(
+            self._site("microhandle_site"),
+            rotation,
+            lambda grasp, r: arc(grasp, r, pivot, axis, turn),
+        )
+        steps = self._path_steps(path, arm)
+        segments.append(Segment(path, steps, CLOSED, self._done(subtask), settle=ACTION_SETTLE))
+        return segments
 
     def _plan_light_switch(self, subtask: str) -> list[Segment]:
         """Push the lever (at ``light_site``) 16 cm to the left with the closed fingertips."""

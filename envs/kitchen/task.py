@@ -33,8 +33,8 @@ SUBTASKS = (
     "kettle",
 )
 TERMINATE_AFTER = 5  # completed subtasks that end an episode (the paper's Succ-5)
-#: The subtasks the scripted expert has plans for (not yet: microwave, hinge cabinet, kettle).
-EXPERT_SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet")
+#: The subtasks the scripted expert has plans for (not yet: hinge cabinet, kettle).
+EXPERT_SUBTASKS = ("bottom burner", "top burner", "light switch", "slide cabinet", "microwave")
 MAX_EPISODE_STEPS = 280  # Diffusion Policy's kitchen max_steps: 22.4 s at 12.5 Hz
 CONTROL_DT = 0.08  # s: frame_skip 40 x MuJoCo timestep 0.002 s
 #: Diffusion Policy's kitchen test seeds 100000..100049 (they draw the observation noise).
@@ -108,7 +108,8 @@ TASK = register_task(
         # v_eps 5 mm/s; the gate 2 cm/s drops the arm's resting samples between subtasks.
         speed_epsilon=0.005,
         min_speed=0.02,
-        # The expert does 4 subtasks (as the human demonstrations): its episodes end there.
+        # The expert does as many subtasks as end an evaluation episode (the human
+        # demonstrations do 4); the collection env ends there.
         demos=DemoSource(
             expert="kan_policy.envs.kitchen.expert:KitchenExpert",
             importers={
@@ -117,7 +118,7 @@ TASK = register_task(
                 "import_d4rl_hdf5(file, root=...) or a local Minari dataset with "
                 "kan_policy.envs.kitchen.minari_format.import_minari(dataset_id, root=...)."
             },
-            env_kwargs={"terminate_after": len(EXPERT_SUBTASKS)},
+            env_kwargs={"terminate_after": TERMINATE_AFTER},
         ),
         # Diffusion Policy's low-dim kitchen runs execute 8 of 16 actions on D4RL's 566 demos.
         training_defaults={"policy.n_action_steps": 8, "data.episodes": 566},
