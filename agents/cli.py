@@ -9,6 +9,7 @@ repository's ``recipes/`` folder (which holds thin scripts over the same functio
     kan-policy train kp_c env=KP/PushT-v0 train.steps=2000      # Hydra overrides, validated
     kan-policy evaluate outputs/kp_c/KP_PushT-v0/seed0 --episodes 50
     kan-policy compare --seeds 0 1 2 --preset cpu
+    kan-policy compare --table IV --env KP/RM65Give-v0 --seeds 0 1 2   # a paper table's column
 """
 
 from __future__ import annotations
@@ -176,7 +177,7 @@ _SUBCOMMANDS: dict[str, tuple[str, Callable, Callable]] = {
         run_evaluate,
     ),
     "compare": (
-        "train and compare variants (paper protocol)",
+        "train and compare the rows of one of the paper's tables (paper protocol)",
         _add_forwarded_arguments,
         run_compare,
     ),

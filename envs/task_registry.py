@@ -5,7 +5,8 @@ its Gymnasium id and constructor, control period and episode cap, test seeds, ob
 action layout, which per-step ``info`` entries are recorded and how an episode's outcome is read
 from them (with the stage counts whose rates evaluations report as Succ-k), which entry holds
 the end-effector position(s) for the trajectory metrics (and in which unit), where
-demonstrations come from and what a trajectory plot draws.
+demonstrations come from, what a trajectory plot draws and which columns of the KAN Policy
+paper's tables it is.
 
 A family registers its tasks when its package is imported (``kan_policy.envs`` imports the
 built-in ones); a user registers their own with :func:`register_task`. This module is light
@@ -223,6 +224,11 @@ class TaskSpec:
         success_levels: Stage counts ``k`` whose success rates (share of the episodes with at
             least ``k`` stages completed, the paper's Succ-k) evaluations report, increasing,
             each in ``1..stage_count``; ``()``: none.
+        paper_columns: The KAN Policy paper's table columns this task is (comparisons put the
+            paper's numbers beside ours): table name (``"I"``, ``"IV"``) -> the column's name
+            in the paper's data (``"Push Cup"``), or -> data source -> column name where the
+            column depends on the demonstrations (``{"expert": "Lift (ph)", "mh": "Lift
+            (mh)"}``; the sources are the task's, see ``demos``); ``{}``: none.
     """
 
     env_id: str
@@ -249,6 +255,7 @@ class TaskSpec:
     training_defaults: Mapping[str, Any] = field(default_factory=dict)
     stage_count: int = 0
     success_levels: tuple[int, ...] = ()
+    paper_columns: Mapping[str, str | Mapping[str, str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", dict(self.kwargs))
@@ -275,6 +282,10 @@ class TaskSpec:
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{where}: {name} must be an int >= {low}, got {value!r}")
         _check_success_levels(where, self.success_levels, self.stage_count)
+        sources = (EXPERT_SOURCE, *self.demos.scripted, *self.demos.importers)
+        object.__setattr__(
+            self, "paper_columns", _checked_paper_columns(where, self.paper_columns, sources)
+        )
         for name in ("speed_epsilon", "min_speed"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{where}: {name} must be >= 0, got {getattr(self, name)!r}")
@@ -345,6 +356,15 @@ class TaskSpec:
             if info.key == key:
                 return info
         raise KeyError(f"task {self.env_id!r} declares no info field {key!r}")
+
+    def paper_column(self, table: str, source: str = EXPERT_SOURCE) -> str | None:
+        """The paper's column of ``table`` this task is when trained on ``source`` demonstrations.
+
+        Returns:
+            The column name, or ``None`` if the task is in no column of ``table`` for ``source``.
+        """
+        column = self.paper_columns.get(table)
+        return column.get(source) if isinstance(column, Mapping) else column
 
     def episode_outcome(self, info: Mapping[str, np.ndarray]) -> EpisodeOutcome:
         """The outcome of one episode from its per-step info values ``(T, *shape)``.
@@ -486,6 +506,38 @@ def _check_success_levels(where: str, levels: tuple[int, ...], stage_count: int)
             f"{where}: success_levels must be increasing ints in 1..stage_count "
             f"({stage_count}), got {levels!r}"
         )
+
+
+def _checked_paper_columns(
+    where: str, columns: object, sources: tuple[str, ...]
+) -> dict[str, str | dict[str, str]]:
+    """``paper_columns`` as plain dicts, with non-empty names and the task's own sources."""
+
+    def is_name(value: object) -> bool:
+        return isinstance(value, str) and bool(value) and value == value.strip()
+
+    if not isinstance(columns, Mapping):
+        raise ValueError(f"{where}: paper_columns must be a mapping, got {columns!r}")
+    checked: dict[str, str | dict[str, str]] = {}
+    for table, column in columns.items():
+        if isinstance(column, Mapping):
+            unknown = [s for s in column if s not in sources]
+            if unknown or not column:
+                raise ValueError(
+                    f"{where}: paper_columns[{table!r}] maps data sources of the task "
+                    f"{sources} to columns, got {dict(column)!r}"
+                )
+            names = list(column.values())
+            column = dict(column)
+        else:
+            names = [column]
+        if not is_name(table) or not all(is_name(name) for name in names):
+            raise ValueError(
+                f"{where}: paper_columns maps table names to column names (non-empty str), "
+                f"got {table!r}: {column!r}"
+            )
+        checked[table] = column
+    return checked
 
 
 def _check_name(what: str, value: object) -> None:

@@ -1,21 +1,26 @@
-"""Reproduce one of the paper's Push-T tables (``--table I|II|III``) under one protocol.
+"""Reproduce one of the paper's tables (``--table I|II|III|IV``) on one task under one protocol.
 
     kan-policy compare --seeds 0 1 2 --preset cpu --episodes 50 --out outputs/compare
     kan-policy compare --table II --seeds 0 --out outputs/table_ii   # BET, IBC, DP-C +Group-KAN
+    kan-policy compare --table I --env KP/Can-v0 --override data.source=mh   # Table I, Can (mh)
+    kan-policy compare --table IV --env KP/RM65Sort-v0 --seeds 0 1 2          # real-world Sort
     kan-policy compare --preset paper --device cuda --steps 100000 --snapshots 10
 
-(``python recipes/compare.py`` is the same command.) Every variant is trained by
-:func:`~kan_policy.agents.training.offline_run.run` (the body of ``kan-policy train``)
-on the same demonstrations, with the same training seeds and step budget, saving ``--snapshots``
-EMA snapshots per run. Each snapshot is evaluated on the same test seeds (the final one by the
-recipe itself, the earlier ones here, resumably). The paper's protocol then selects checkpoints per
-training seed (headline: mean of the top-k by test score; also max and last) and averages over
-seeds. Writes to ``--out``: ``table.md`` (the table's layout, relative improvements, the paper's
-numbers beside ours, settings and wall time), ``results.json``/``.csv`` (every episode),
-``protocol.json``, ``trajectories.png`` (best checkpoint of the first seed of each variant;
-robot tasks' 3-D paths also in ``trajectories_3d.png``) and ``metrics.png``. Rerunning the same
-command resumes training and evaluation where they stopped. Extra recipe settings go through
-``--override KEY=VALUE`` (Hydra syntax, applied to every variant).
+(``python recipes/compare.py`` is the same command.) The task (``--env``) must be a column of
+the table: tasks declare theirs (``TaskSpec.paper_columns``; robomimic's ph or mh column by
+``data.source``), and the paper's numbers of that column stand beside ours. Every variant is
+trained by :func:`~kan_policy.agents.training.offline_run.run` (the body of ``kan-policy
+train``) on the same demonstrations, with the same training seeds and step budget, saving
+``--snapshots`` EMA snapshots per run. Each snapshot is evaluated on the same test seeds (the
+final one by the recipe itself, the earlier ones here, resumably). The paper's protocol then
+selects checkpoints per training seed (headline: mean of the top-k by test score; also max and
+last) and averages over seeds. Writes to ``--out``: ``table.md`` (the table's layout, relative
+improvements, the paper's numbers beside ours, claim verdicts, settings and wall time),
+``results.json``/``.csv`` (every episode), ``protocol.json``, ``trajectories.png`` (best
+checkpoint of the first seed of each variant; robot tasks' 3-D paths also in
+``trajectories_3d.png``) and ``metrics.png``. Rerunning the same command resumes training and
+evaluation where they stopped. Extra recipe settings go through ``--override KEY=VALUE`` (Hydra
+syntax, applied to every variant).
 """
 
 from __future__ import annotations
@@ -41,9 +46,13 @@ from omegaconf.errors import OmegaConfBaseException
 from kan_policy.agents.evaluation.bootstrap import render_intervals_markdown
 from kan_policy.agents.evaluation.paper_tables import (
     CLAIM_METRICS,
-    PAPER_TABLE_FAMILIES,
+    CLAIM_SCOPES,
+    PAPER_TABLES,
+    TABLE_CLAIMS,
+    PaperColumn,
     paper_claims,
-    paper_table_iii,
+    paper_column,
+    paper_columns,
     paper_table_rows,
 )
 from kan_policy.agents.evaluation.protocol import (
@@ -87,7 +96,12 @@ from kan_policy.agents.variants import (
     table_variants,
     variant_label,
 )
-from kan_policy.envs.task_registry import get_task
+from kan_policy.envs.task_registry import (
+    EXPERT_SOURCE,
+    default_task_id,
+    get_task,
+    registered_tasks,
+)
 from kan_policy.modules.denoiser_factory import PRESET_NAMES
 
 WALL_TIME_FILE = "wall_time.json"
@@ -110,6 +124,8 @@ class ComparisonPlan:
         threads: Torch intra-op threads (``0``: torch's default).
         overrides: Extra Hydra overrides, e.g. ``("data.episodes=50",)``; a ``variant:`` prefix
             limits one to that variant (``"dp_t:+model.overrides.n_layer=2"``).
+        env: Registered task of every run (``""``: the recipes' default, or an ``env=``
+            override's).
     """
 
     variants: tuple[str, ...]
@@ -123,6 +139,7 @@ class ComparisonPlan:
     device: str = "cpu"
     threads: int = 0
     overrides: tuple[str, ...] = field(default_factory=tuple)
+    env: str = ""
 
     def __post_init__(self) -> None:
         if not self.variants or len(set(self.variants)) != len(self.variants):
@@ -167,6 +184,7 @@ def compose_run_config(plan: ComparisonPlan, variant: str, seed: int) -> DictCon
         f"eval.num_envs={num_envs}",
         "eval.during_training_episodes=0",
         *([f"train.steps={plan.steps}"] if plan.steps is not None else []),
+        *([f"env={plan.env}"] if plan.env else []),
         *overrides_for(variant, plan.overrides),
     ]
     cfg = compose_config(variant, overrides)
@@ -328,25 +346,149 @@ def train_and_evaluate(
     return records
 
 
-# ----------------------------------------------------------------------------- report
+# ----------------------------------------------------------------------------- the paper's columns
+
+
+def covered_tasks(table: str) -> dict[str, tuple[str, ...]]:
+    """Registered tasks that are columns of the paper's ``table`` -> the names of those columns."""
+    covered = {}
+    for env_id in registered_tasks():
+        declared = get_task(env_id).paper_columns.get(table)
+        if isinstance(declared, Mapping):
+            covered[env_id] = tuple(declared.values())
+        elif declared is not None:
+            covered[env_id] = (declared,)
+    return covered
+
+
+def table_column(table: str, env_id: str, source: str = EXPERT_SOURCE) -> PaperColumn:
+    """The column of the paper's ``table`` that ``env_id`` trained on ``source`` data is.
+
+    Raises:
+        ValueError: An unknown table, a task the table does not cover (the message names the
+            tasks it covers), a data source the task has no column of it for, or a column the
+            task declares but the paper's table lacks.
+    """
+    names = paper_columns(table)  # raises on an unknown table
+    task = get_task(env_id)
+    column = task.paper_column(table, source)
+    declared = task.paper_columns.get(table)
+    if column is None and isinstance(declared, Mapping):
+        options = ", ".join(f"data.source={s} ({c})" for s, c in declared.items())
+        raise ValueError(
+            f"paper Table {table} has no column of {env_id} trained on {source!r} "
+            f"demonstrations; its columns of {env_id}: {options}"
+        )
+    if column is None:
+        covered = covered_tasks(table)
+        families = ", ".join(dict.fromkeys(get_task(t).family for t in covered)) or "no"
+        raise ValueError(
+            f"paper Table {table} covers {families} tasks here, not {env_id}; it covers "
+            f"{', '.join(covered) or 'none of the registered tasks'} (pass --env <one of them>)"
+        )
+    if column not in names:
+        raise ValueError(
+            f"task {env_id} is column {column!r} of paper Table {table}, which has none such; "
+            f"its columns: {list(names)}"
+        )
+    return paper_column(table, column)
+
+
+def default_env(table: str) -> str:
+    """The task of a comparison of ``table`` without ``--env``.
+
+    The registry's default task if the table covers it (or covers none), else the task of the
+    table's first column that a registered task is (Table IV: Push Cup's).
+    """
+    covered = covered_tasks(table)
+    if default_task_id() in covered or not covered:
+        return default_task_id()
+    for column in paper_columns(table):
+        for env_id, columns in covered.items():
+            if column in columns:
+                return env_id
+    return next(iter(covered))
+
+
+def table_rows(table: str) -> tuple[str, ...]:
+    """The variants of the paper's ``table``, in table order.
+
+    Those the variant table lists under it, else those whose labels are its rows in the paper's
+    data (Table IV: Table I's DP-C, KP-C, DP-T and KP-T).
+
+    Raises:
+        ValueError: An unknown table (the message lists the tables).
+    """
+    if any(table in v.paper_tables for v in VARIANTS.values()):
+        return table_variants(table)
+    names = {v.label: v.name for v in VARIANTS.values()}
+    return tuple(names[label] for label in paper_table_rows(table) if label in names)
+
+
+def _column_or_none(table: str, task: str, source: str) -> PaperColumn | None:
+    """:func:`table_column`, or ``None`` for a task that is no column of it (or unregistered)."""
+    if task not in registered_tasks():
+        return None
+    try:
+        return table_column(table, task, source)
+    except ValueError:
+        return None
 
 
 def paper_reference(
-    task: str, methods: Sequence[str], table: str = "I"
+    task: str, methods: Sequence[str], table: str = "I", source: str = EXPERT_SOURCE
 ) -> dict[tuple[str, str], dict[str, float]]:
-    """The paper's ``table`` (Push-T rows) keyed like protocol results (methods it lacks: ``—``)."""
-    rows = paper_table_rows(table)
+    """The paper's numbers of ``task``'s column of ``table``, keyed like protocol results.
+
+    Values are in our units (:class:`~kan_policy.agents.evaluation.paper_tables.PaperColumn`);
+    methods the paper lacks, and every method of a task that is no column of the table, get
+    ``{}`` (shown as ``—``).
+    """
+    column = _column_or_none(table, task, source)
+    rows = column.rows if column is not None else {}
     return {(task, m): dict(rows.get(m, {})) for m in methods}
 
 
-def check_table_covers(table: str, env_id: str) -> None:
-    """Raises ValueError unless the paper's ``table`` has rows on the task family of ``env_id``."""
-    family = get_task(env_id).family
-    if PAPER_TABLE_FAMILIES[table] != family:
-        raise ValueError(
-            f"paper Table {table} covers {PAPER_TABLE_FAMILIES[table]} tasks here, not {env_id} "
-            f"(family {family!r}); pass --override env=<a {PAPER_TABLE_FAMILIES[table]} task>"
-        )
+def describe_paper_columns(
+    table: str, columns: Mapping[str, PaperColumn | None], source: str = EXPERT_SOURCE
+) -> str:
+    """The note under the headline table: which of the paper's columns stand beside ours.
+
+    Args:
+        table: The paper's table.
+        columns: Task -> its column of ``table`` (``None``: it is none).
+        source: The demonstrations' source (it picks robomimic's ph or mh column).
+    """
+    found = [c for c in columns.values() if c is not None]
+    missing = [task for task, c in columns.items() if c is None]
+    absent = (
+        f"{', '.join(missing)}: no column of paper Table {table} for {source!r} demonstrations "
+        "(TaskSpec.paper_columns), shown as —."
+    )
+    if not found:
+        return f"Paper columns: {absent}"
+    titles = ", ".join(dict.fromkeys(c.title for c in found))
+    notes = {c.title: _cur_note(c) for c in found}
+    units = (
+        next(iter(notes.values()))
+        if len(set(notes.values())) == 1
+        else "; ".join(f"{title}: {note}" for title, note in notes.items())
+    )
+    return (
+        f"Paper columns: the KAN Policy paper's Table {table} ({titles}), as transcribed in "
+        f"kan_policy/agents/evaluation/paper_tables.json ({units}). Compare with "
+        "the paper on relative improvements only: absolute Cur and DSJ depend on units and "
+        "conventions the paper does not state." + (f" {absent}" if missing else "")
+    )
+
+
+def _cur_note(column: PaperColumn) -> str:
+    if column.cur_scale == 1:
+        return "Cur as printed, in 1/m"
+    return f"Cur in 1/m: the printed value x {column.cur_scale:g}"
+
+
+# ----------------------------------------------------------------------------- report
 
 
 def protocol_results(
@@ -375,19 +517,27 @@ def render_report(
     settings_lines: Sequence[str],
     top_k: int,
     table: str = "I",
+    source: str = EXPERT_SOURCE,
 ) -> str:
     """``table.md``: the headline table with the paper block, then the other rules, then notes.
 
     The columns are :data:`TABLE_METRICS`, with the Succ-k columns of tasks that declare
-    ``success_levels`` after success (in the tables and the bootstrap intervals).
+    ``success_levels`` after success (in the tables and the bootstrap intervals). The paper block
+    holds each task's column of ``table`` (``TaskSpec.paper_columns``; ``source``, the
+    demonstrations' source, picks robomimic's ph or mh column) in our units, and the verdicts
+    test the paper's claims on that column (Kitchen's: its Succ-5 claims; Table IV's: the
+    real-world averages).
     """
     headline = results_by_rule[HEADLINE_RULE]
     tasks = sorted({task for task, _ in headline})
     metrics = with_level_metrics(TABLE_METRICS, tasks)
     present = set(methods)
     pairs = comparison_pairs([name for name, v in VARIANTS.items() if v.label in present])
+    columns = {task: _column_or_none(table, task, source) for task in tasks}
     paper = {
-        key: value for task in tasks for key, value in paper_reference(task, methods, table).items()
+        key: value
+        for task in tasks
+        for key, value in paper_reference(task, methods, table, source).items()
     }
     parts = [
         f"# {', '.join(tasks)}: the KAN Policy paper's Table {table} layout",
@@ -397,28 +547,43 @@ def render_report(
         f"## Headline: {HEADLINE_RULE} selection",
         "",
         render_table_markdown(headline, methods=methods, pairs=pairs, metrics=metrics, paper=paper),
-        f"Paper columns: the KAN Policy paper's Table {table} (Push-T), as transcribed in "
-        "kan_policy/agents/evaluation/paper_tables.json (Cur as printed, in 1/m). Compare with "
-        "the paper on relative improvements only: absolute Cur and DSJ depend on units and "
-        "conventions the paper does not state.",
+        describe_paper_columns(table, columns, source),
         "",
         "## Confidence intervals and the paper's claims (headline selection)",
         "",
-        render_intervals_markdown(
-            records,
-            methods=methods,
-            pairs=pairs,
-            metrics=metrics,
-            claims=paper_claims(),
-            claim_metrics=CLAIM_METRICS,
-            k=top_k,
-        ),
-        "The claims are the paper's averages over its simulation tasks; here they are tested on "
-        "Push-T alone. Smoothness is read as the mean of the Cur and DSJ improvements.",
     ]
-    ablation = {m: v for m, v in paper_table_iii().items() if m.replace(" ", "") in present}
+    claim_groups: dict[str, list[str]] = {}  # headline_claims entry -> the tasks it is tested on
+    for task, column in columns.items():
+        key = TABLE_CLAIMS[table] if column is None else column.claims_key
+        claim_groups.setdefault(key, []).append(task)
+    for key, group in claim_groups.items():
+        titles = [task if columns[task] is None else columns[task].title for task in group]
+        parts += [
+            render_intervals_markdown(
+                [r for r in records if r.task in group],
+                methods=methods,
+                pairs=pairs,
+                metrics=metrics,
+                claims=paper_claims(key),
+                claim_metrics=CLAIM_METRICS,
+                k=top_k,
+            ),
+            f"The claims are the paper's {CLAIM_SCOPES[key]}; here they are tested on "
+            f"{', '.join(dict.fromkeys(titles))} alone. Smoothness is read as the mean of the Cur "
+            "and DSJ improvements.",
+        ]
+    ablation_columns = [c for t in tasks if (c := _column_or_none("III", t, source)) is not None]
+    ablation = {
+        m: v
+        for m, v in (ablation_columns[0].rows if ablation_columns else {}).items()
+        if m.replace(" ", "") in present
+    }
     if table == "I" and any("+" in method for method in ablation):
-        parts += ["", "Paper Table III (module ablation, Push-T presumably):", ""]
+        parts += [
+            "",
+            f"Paper Table III (module ablation, {ablation_columns[0].title} presumably):",
+            "",
+        ]
         parts += [
             f"- {method}: " + ", ".join(f"{k} {format_number(v)}" for k, v in values.items())
             for method, values in ablation.items()
@@ -526,6 +691,7 @@ def write_comparison(
     settings_lines: Sequence[str] = (),
     plot_episodes: int = 4,
     table: str = "I",
+    source: str = EXPERT_SOURCE,
 ) -> str:
     """Apply the protocol to all records and write the report files into ``out``.
 
@@ -537,6 +703,7 @@ def write_comparison(
         settings_lines: Markdown lines describing data, budget, seeds and wall time.
         plot_episodes: Episodes drawn per variant in ``trajectories.png``.
         table: The paper's table whose layout and numbers the report follows.
+        source: The demonstrations' source (``data.source``; picks robomimic's ph or mh column).
 
     Returns:
         The text of ``table.md``.
@@ -545,7 +712,7 @@ def write_comparison(
     save_records_json(records, out / "results.json")
     save_records_csv(records, out / "results.csv")
     results_by_rule = protocol_results(records, top_k)
-    text = render_report(results_by_rule, records, methods, settings_lines, top_k, table)
+    text = render_report(results_by_rule, records, methods, settings_lines, top_k, table, source)
     (out / "table.md").write_text(text)
     (out / "protocol.json").write_text(json.dumps(protocol_json(results_by_rule), indent=2))
     first_seed = min(r.training_seed for r in records)
@@ -574,10 +741,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--table",
-        choices=sorted(PAPER_TABLE_FAMILIES),
+        choices=PAPER_TABLES,
         default="I",
-        help="the paper's table to reproduce: I (DP-C, KP-C, DP-T, KP-T), II (Group-KAN on BET, "
-        "IBC and DP-C), III (module ablation); default: I",
+        help="the paper's table to reproduce: I (DP-C, KP-C, DP-T, KP-T on the simulation tasks), "
+        "II (Group-KAN on BET, IBC and DP-C), III (module ablation), IV (Table I's rows on the "
+        "real-world RM65 tasks); default: I",
+    )
+    parser.add_argument(
+        "--env",
+        default=None,
+        metavar="ID",
+        help="registered task to run on, a column of --table (default: the registry's default "
+        "task if it is one, else the task of the table's first column)",
     )
     parser.add_argument(
         "--variants",
@@ -637,9 +812,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     set_threads(args.threads)
+    env_overrides = [o for o in args.override if o.partition("=")[0].lstrip("+") == "env"]
+    if args.env is not None and env_overrides:
+        parser.error(f"name the task once: --env {args.env} or --override {env_overrides[0]}")
     try:
         plan = ComparisonPlan(
-            variants=tuple(args.variants or table_variants(args.table)),
+            variants=tuple(args.variants or table_rows(args.table)),
             seeds=tuple(args.seeds),
             steps=args.steps,
             preset=args.preset,
@@ -655,6 +833,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             device=args.device,
             threads=args.threads,
             overrides=tuple(args.override),
+            env=args.env or ("" if env_overrides else default_env(args.table)),
         )
         configs = {
             (variant, seed): compose_run_config(plan, variant, seed)
@@ -662,9 +841,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             for seed in plan.seeds
         }
         tasks = {cfg.env for cfg in configs.values()}
-        if len(tasks) != 1:
-            raise ValueError(f"the runs of a comparison must share one env, got {sorted(tasks)}")
-        check_table_covers(args.table, next(iter(tasks)))
+        sources = {cfg.data.source for cfg in configs.values()}
+        if len(tasks) != 1 or len(sources) != 1:
+            raise ValueError(
+                "the runs of a comparison must share one env and one data.source, got "
+                f"{sorted(tasks)} and {sorted(sources)}"
+            )
+        source = sources.pop()
+        table_column(args.table, next(iter(tasks)), source)  # before any training
         plan = dataclasses.replace(plan, evaluation=plan.evaluation.resolved(get_task(tasks.pop())))
     except (ValueError, HydraException, OmegaConfBaseException) as error:
         parser.error(str(error))
@@ -699,6 +883,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         top_k=plan.top_k,
         settings_lines=settings_lines,
         table=args.table,
+        source=source,
     )
     print(text)
     print(f"wrote {plan.out}/table.md, results.json, protocol.json, trajectories.png, metrics.png")

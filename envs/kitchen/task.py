@@ -125,5 +125,6 @@ TASK = register_task(
         stage_count=len(SUBTASKS),
         # The paper's Table I: Succ-1 .. Succ-5 (an episode ends after 5 subtasks).
         success_levels=tuple(range(1, TERMINATE_AFTER + 1)),
+        paper_columns={"I": "Kitchen (ph)"},
     )
 )

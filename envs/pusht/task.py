@@ -30,6 +30,8 @@ TEST_START_SEED, TEST_EPISODES = 100000, 50
 STATE_ENV_ID = "KP/PushT-v0"
 KEYPOINTS_ENV_ID = "KP/PushTKeypoints-v0"
 N_BLOCK_KEYPOINTS = 9  # farthest-point keypoints on the T (the keypoint observation)
+#: The paper's Push-T column: Table I's, and the one task of Tables II and III.
+PAPER_COLUMN = "Push-T (ph)"
 
 
 def coverage_array(coverage: np.ndarray) -> np.ndarray:
@@ -128,6 +130,7 @@ _COMMON = {
         goal=goal_outline,
         invert_y=True,  # image coordinates (y down), as its renders
     ),
+    "paper_columns": {"I": PAPER_COLUMN, "II": PAPER_COLUMN, "III": PAPER_COLUMN},
 }
 
 STATE_TASK = register_task(

@@ -107,6 +107,7 @@ PUSH_CUP_TASK = register_task(
         outcome=success_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:PushCupExpert"),
         training_defaults={"data.episodes": 410},  # the paper's dataset size
+        paper_columns={"IV": "Push Cup"},
         **_COMMON,
     )
 )
@@ -138,6 +139,7 @@ SORT_TASK = register_task(
         outcome=sort_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:SortExpert"),
         training_defaults={"data.episodes": 600},  # the paper's dataset size
+        paper_columns={"IV": "Sort"},
         **_COMMON,
     )
 )
@@ -169,6 +171,7 @@ GIVE_TASK = register_task(
         outcome=success_outcome,
         demos=DemoSource(expert="kan_policy.envs.rm65.experts:GiveExpert"),
         training_defaults={"data.episodes": 140},  # the paper's dataset size
+        paper_columns={"IV": "Give"},
         **_COMMON,
     )
 )

@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from kan_policy.envs.task_registry import (
+    EXPERT_SOURCE,
     DemoSource,
     EpisodeOutcome,
     InfoField,
@@ -196,6 +197,17 @@ TRAINING_DEFAULTS = {"policy.n_action_steps": 8, "data.episodes": 200}
 #: registry's default ``"expert"`` source (datasets ``<task>_expert``).
 MH_SOURCE = "mh"
 MH_EPISODES = 300  # robomimic's mh datasets: 300 demonstrations per task (6 operators x 50)
+ROBOMIMIC_SOURCE = "robomimic"  # the importer's source: robomimic's own HDF5 files
+#: robosuite env name -> data source -> the task's column in the paper's Table I: robomimic's ph
+#: data is what the scripted ``expert`` imitates, its mh the ``mh`` source; Tool Hang (no expert)
+#: trains on robomimic's file, ph only. Imports of the other tasks may be ph or mh: no column.
+PAPER_COLUMNS = {
+    LIFT.env_name: {EXPERT_SOURCE: "Lift (ph)", MH_SOURCE: "Lift (mh)"},
+    CAN.env_name: {EXPERT_SOURCE: "Can (ph)", MH_SOURCE: "Can (mh)"},
+    SQUARE.env_name: {EXPERT_SOURCE: "Square (ph)", MH_SOURCE: "Square (mh)"},
+    TRANSPORT.env_name: {EXPERT_SOURCE: "Transport (ph)"},
+    TOOL_HANG.env_name: {ROBOMIMIC_SOURCE: "Tool hang (ph)"},
+}
 
 
 def eef_shape(task: RobomimicTask) -> tuple[int, ...]:
@@ -242,13 +254,14 @@ def _spec(task: RobomimicTask, expert: str | None, mh_expert: str | None = None)
             scripted={MH_SOURCE: mh_expert} if mh_expert else {},
             episodes={MH_SOURCE: MH_EPISODES} if mh_expert else {},
             importers={
-                "robomimic": "Import a robomimic HDF5 file (low-dim obs) with kan_policy.envs."
+                ROBOMIMIC_SOURCE: "Import a robomimic HDF5 file (low-dim obs) with kan_policy.envs."
                 "robomimic.hdf5_io.import_robomimic_hdf5(path, root=...)."
             },
             exporters={"robomimic-hdf5": "kan_policy.envs.robomimic.hdf5_io:export_robomimic_hdf5"},
         ),
         plot=PlotSpec(),
         training_defaults=TRAINING_DEFAULTS,
+        paper_columns={"I": PAPER_COLUMNS[task.env_name]},
     )
 
 
