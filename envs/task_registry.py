@@ -219,6 +219,9 @@ class TaskSpec:
             schema (``{"policy.n_action_steps": 8, "data.episodes": 200}``): they replace the
             schema's defaults where neither the variant's config file nor the user sets the key
             (checked against the schema when a recipe composes its config).
+        video_kwargs: ``gym.make`` keyword arguments an evaluation adds when it records videos
+            (e.g. Push-T's ``{"render_size": 256}``: its default 96 px frames are too small to
+            watch); ``{}``: the env's own rendering defaults.
         stage_count: Number of stages (e.g. subtasks) an episode can complete, the most its
             outcome's ``stages_completed`` can be; ``0``: the outcome counts none.
         success_levels: Stage counts ``k`` whose success rates (share of the episodes with at
@@ -253,6 +256,7 @@ class TaskSpec:
     demos: DemoSource = field(default_factory=DemoSource)
     plot: PlotSpec = field(default_factory=PlotSpec)
     training_defaults: Mapping[str, Any] = field(default_factory=dict)
+    video_kwargs: Mapping[str, Any] = field(default_factory=dict)
     stage_count: int = 0
     success_levels: tuple[int, ...] = ()
     paper_columns: Mapping[str, str | Mapping[str, str]] = field(default_factory=dict)
@@ -260,6 +264,7 @@ class TaskSpec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", dict(self.kwargs))
         object.__setattr__(self, "training_defaults", dict(self.training_defaults))
+        object.__setattr__(self, "video_kwargs", dict(self.video_kwargs))
         if self.demo_info_keys is None:
             object.__setattr__(self, "demo_info_keys", tuple(f.key for f in self.info_fields))
         names = ("observation", "action", "info_fields", "state_keys", "demo_info_keys")

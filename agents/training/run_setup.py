@@ -35,7 +35,6 @@ from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets, 
 from kan_policy.envs.demo_collection import collect_demos_command, default_collection_identity
 from kan_policy.envs.task_registry import get_task
 
-VIDEO_RENDER_SIZE = 256  # px, square frames of evaluation videos
 
 
 # ----------------------------------------------------------------------------- processes
@@ -169,7 +168,7 @@ def make_eval_env_factory(env_id: str, n_obs_steps: int, max_steps: int) -> EnvF
             n_obs_steps=n_obs_steps,
             max_steps=max_steps,
             render=render,
-            **({"render_size": VIDEO_RENDER_SIZE} if render else {}),
+            **(get_task(env_id).video_kwargs if render else {}),
         )
 
     return make

@@ -116,6 +116,7 @@ _COMMON = {
     "end_effector_key": "agent_pos",
     "length_unit": "px",
     # v_eps 2 px/s (gamma = 8 px^3/s^3); the gate 10 px/s drops the pusher's resting samples.
+    "video_kwargs": {"render_size": 256},  # px, square frames (the env's default 96 is tiny)
     "speed_epsilon": 2.0,
     "min_speed": 10.0,
     "demos": DemoSource(
