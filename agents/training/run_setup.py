@@ -35,8 +35,6 @@ from kan_policy.envs.dataset_catalog import dataset_name, register_kp_datasets, 
 from kan_policy.envs.demo_collection import collect_demos_command, default_collection_identity
 from kan_policy.envs.task_registry import get_task
 
-
-
 # ----------------------------------------------------------------------------- processes
 
 
