@@ -19,9 +19,7 @@ FIRST_OF_FAMILY = sorted({get_task(i).family: i for i in reversed(registered_tas
 @pytest.mark.parametrize("env_id", FIRST_OF_FAMILY)
 def test_video_env_renders_frames(env_id):
     task = get_task(env_id)
-    env = make_eval_env_factory(env_id, n_obs_steps=2, max_steps=3)(
-        task.test_start_seed, 1, True
-    )
+    env = make_eval_env_factory(env_id, n_obs_steps=2, max_steps=3)(task.test_start_seed, 1, True)
     try:
         pixels = env.reset()["pixels"]
         assert pixels.dtype.is_floating_point is False and pixels.shape[-1] == 3
