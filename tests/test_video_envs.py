@@ -13,7 +13,8 @@ from kan_policy.envs.task_registry import get_task, registered_tasks
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # One id per family keeps this cheap; the families share their env class and its arguments.
-FIRST_OF_FAMILY = sorted({get_task(i).family: i for i in reversed(registered_tasks())}.values())
+BUILT_IN = [i for i in registered_tasks() if i.startswith("KP/")]  # not tests' toy tasks
+FIRST_OF_FAMILY = sorted({get_task(i).family: i for i in reversed(BUILT_IN)}.values())
 
 
 @pytest.mark.parametrize("env_id", FIRST_OF_FAMILY)
