@@ -282,3 +282,24 @@ def test_a_mixed_table_leaves_succ_k_undefined_for_other_tasks():
     table, rows = format_results_table([*kitchen_records(), *pusht_records()])
     assert "Succ-1 [%]" in table.splitlines()[0] and len(rows) == 2  # one row per task
     assert np.isnan([row["succ_1"] for row in rows]).tolist() == [False, True]
+
+
+def test_pair_intervals_reports_the_tasks_succ_k_by_default(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "recipes" / "benchmarks" / "pair_intervals.py"
+    files = []
+    for variant, counts in (("DP-C", [0, 1, 1, 2]), ("KP-C", [1, 2, 3, 5])):
+        path = tmp_path / f"{variant}.json"
+        save_records_json(kitchen_records(counts, variant=variant), path)
+        files.append(str(path))
+    result = subprocess.run(
+        [sys.executable, str(script), *files], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = {line.split(":")[0]: line for line in result.stdout.splitlines()}
+    assert {"succ_1", "succ_5", "success"} <= set(lines)
+    assert "KP-C [100, 100]" in lines["succ_1"]  # every KP-C episode completes one subtask
+    assert "DP-C [0, 0]" in lines["succ_5"]  # no DP-C episode completes five

@@ -17,7 +17,7 @@ from kan_policy.agents.evaluation.bootstrap import (
     percentile_interval,
     relative_improvement_draws,
 )
-from kan_policy.agents.evaluation.protocol import METRICS
+from kan_policy.agents.evaluation.protocol import metric_spec, with_level_metrics
 from kan_policy.agents.evaluation.records import load_records_json
 
 DEFAULT_METRICS = ("success", "score", "execution_time", "curvature", "curvature_gated", "dsj")
@@ -27,19 +27,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("baseline", help="results.json of the baseline run (e.g. DP-C)")
     parser.add_argument("candidate", help="results.json of the compared run (e.g. KP-C)")
-    parser.add_argument("--metrics", nargs="+", default=list(DEFAULT_METRICS), choices=METRICS)
+    parser.add_argument(
+        "--metrics",
+        nargs="+",
+        help="metric names, or succ_<k> (default: the main ones and the task's Succ-k levels)",
+    )
     args = parser.parse_args()
 
     runs = [load_records_json(path) for path in (args.baseline, args.candidate)]
     keys = [(r[0].task, r[0].variant) for r in runs]
     if len(set(keys)) != 2 or keys[0][0] != keys[1][0]:
         parser.error(f"need two variants of one task, got {keys}")
+    if args.metrics is None:
+        args.metrics = list(with_level_metrics(DEFAULT_METRICS, [keys[0][0]]))
+    for metric in args.metrics:
+        try:
+            metric_spec(metric)
+        except ValueError as err:
+            parser.error(str(err))
     draws = bootstrap_distributions(runs[0] + runs[1], metrics=args.metrics, rule="last", k=1)
     base, cand = (draws[key] for key in keys)
     print(f"{keys[0][0]}: {keys[1][1]} vs {keys[0][1]}, 95 % intervals over episodes")
     for metric in args.metrics:
         ri = relative_improvement_draws(
-            cand[metric], base[metric], higher_is_better=METRICS[metric].higher_is_better
+            cand[metric], base[metric], higher_is_better=metric_spec(metric).higher_is_better
         )
         b, c, r = (percentile_interval(d) for d in (base[metric], cand[metric], ri))
         print(
