@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 from test_compare_recipe import METHODS, synthetic_records
-from test_success_levels import kitchen_records
+from test_success_levels import kitchen_comparison_records
 
 from kan_policy.agents.evaluation import comparison
 from kan_policy.agents.evaluation.paper_tables import (
@@ -253,13 +253,7 @@ def test_an_rm65_report_has_the_paper_table_iv_beside_ours(tmp_path):
 
 
 def test_a_kitchen_report_has_the_paper_succ_k_beside_ours():
-    records = [
-        record
-        for v in ("DP-C", "KP-C")
-        for s in (0, 1)
-        for step in (100, 200)
-        for record in kitchen_records(variant=v, training_seed=s, step=step)
-    ]
+    records = kitchen_comparison_records()
     results = comparison.protocol_results(records, top_k=2)
     text = comparison.render_report(results, records, ["DP-C", "KP-C"], [], top_k=2)
     headline = _headline(text)

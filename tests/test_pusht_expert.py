@@ -14,21 +14,27 @@ QUICK_SEEDS = range(300000, 300010)
 HELD_OUT_SEEDS = range(200000, 200100)
 
 
-def run_expert(seed: int, env_id: str = "KP/PushT-v0") -> tuple[bool, np.ndarray, np.ndarray]:
-    """Returns (success, actions (T, 2), agent positions (T, 2)) of one episode."""
-    env = gym.make(env_id)
+def expert_episode(seed: int, env: gym.Env) -> tuple[bool, list[np.ndarray], list[dict]]:
+    """Returns (terminated, actions (2,) each, info after each step) of one expert episode."""
     obs, _ = env.reset(seed=seed)
     expert = PushTExpert(seed=seed)
     expert.reset(env)
-    actions, agent = [], []
+    actions, infos = [], []
     terminated = truncated = False
     while not (terminated or truncated):
         action = expert.act(obs, env)
         assert action.shape == (2,) and action.dtype == np.float32
         obs, _, terminated, truncated, info = env.step(action)
         actions.append(action)
-        agent.append(info["agent_pos"])
-    return bool(terminated and info["is_success"]), np.array(actions), np.array(agent)
+        infos.append(info)
+    return terminated, actions, infos
+
+
+def run_expert(seed: int, env_id: str = "KP/PushT-v0") -> tuple[bool, np.ndarray, np.ndarray]:
+    """Returns (success, actions (T, 2), agent positions (T, 2)) of one episode."""
+    terminated, actions, infos = expert_episode(seed, gym.make(env_id))
+    agent = np.array([info["agent_pos"] for info in infos])
+    return bool(terminated and infos[-1]["is_success"]), np.array(actions), agent
 
 
 @pytest.fixture(scope="module")
@@ -98,15 +104,9 @@ def test_expert_aims_at_the_envs_termination_coverage():
     aim = 0.98
     env = gym.make("KP/PushTKeypoints-v0", termination_coverage=aim)
     for seed in QUICK_SEEDS[:3]:
-        obs, _ = env.reset(seed=seed)
-        expert = PushTExpert(seed=seed)
-        expert.reset(env)
-        coverage, success = [], []
-        terminated = truncated = False
-        while not (terminated or truncated):
-            obs, _, terminated, truncated, info = env.step(expert.act(obs, env))
-            coverage.append(info["coverage"])
-            success.append(info["is_success"])
+        terminated, _, infos = expert_episode(seed, env)
+        coverage = [info["coverage"] for info in infos]
+        success = [info["is_success"] for info in infos]
         assert terminated and coverage[-1] > aim, (seed, coverage[-5:])
         first = int(np.argmax(success))
         assert coverage[first] > 0.95 and first < len(coverage) - 1  # succeeded earlier

@@ -63,6 +63,17 @@ def kitchen_records(
     ]
 
 
+def kitchen_comparison_records() -> list[EpisodeRecord]:
+    """DP-C and KP-C, training seeds 0 and 1, snapshots at steps 100 and 200."""
+    return [
+        record
+        for variant in ("DP-C", "KP-C")
+        for seed in (0, 1)
+        for step in (100, 200)
+        for record in kitchen_records(variant=variant, training_seed=seed, step=step)
+    ]
+
+
 def pusht_records() -> list[EpisodeRecord]:
     theta = np.linspace(0.0, np.pi, 13)
     positions = np.stack([256 + 100 * np.cos(theta), 256 + 100 * np.sin(theta)], axis=1)
@@ -254,13 +265,7 @@ def test_protocol_averages_succ_k_over_selected_checkpoints_and_seeds():
 
 
 def test_comparison_report_and_protocol_json_have_succ_k():
-    records = [
-        record
-        for v in ("DP-C", "KP-C")
-        for s in (0, 1)
-        for step in (100, 200)
-        for record in kitchen_records(variant=v, training_seed=s, step=step)
-    ]
+    records = kitchen_comparison_records()
     results = protocol_results(records, top_k=2)
     text = render_report(results, records, ["DP-C", "KP-C"], [], top_k=2)
     headline, intervals = text.split("## Confidence intervals")
