@@ -5,10 +5,10 @@
 seeds and prints, per task and source: successes of the attempts, episode length (steps of the
 task's control period) and end-effector path length (the task's length unit), mean and standard
 deviation over the successful episodes, the gripper's closing commands per episode (a re-grasp
-closes twice), the mean distance of each end-effector position to the nearest position of the
-``expert`` source's path of the same seed (how far the path leaves the ph path), and wall time
-per episode; for an expert whose policies name an ``operator`` (the ``mh`` experts), the same
-per proficiency level.
+closes twice; Transport: both arms' grippers summed), the mean distance of each end-effector
+position to the nearest position of the ``expert`` source's path of the same seed (how far the
+path leaves the ph path), and wall time per episode; for an expert whose policies name an
+``operator`` (the ``mh`` experts), the same per proficiency level.
 """
 
 from __future__ import annotations
@@ -24,11 +24,27 @@ import numpy as np
 import kan_policy.envs  # noqa: F401  (registers KP/*)
 from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, scripted_sources
 from kan_policy.envs.demo_collection import expert_policy_spec, run_episode
-from kan_policy.envs.task_registry import get_task
+from kan_policy.envs.task_registry import TaskSpec, get_task
 
 #: Seeds none of the experts were tuned on, away from the test (100000+) and validation
 #: (200000+) seeds.
 HELD_OUT_START_SEED = 600000
+
+
+def gripper_columns(task: TaskSpec) -> list[int]:
+    """Indices of the action's gripper commands (one per arm), from the task's action layout."""
+    columns, start = [], 0
+    for field in task.action:
+        if field.name.endswith("gripper"):
+            columns.extend(range(start, start + field.dim))
+        start += field.dim
+    return columns
+
+
+def closing_commands(actions: np.ndarray, columns: list[int]) -> int:
+    """How often the gripper commands ``actions[:, columns]`` switch to closing (+1 closes)."""
+    closing = actions[:, columns] > 0
+    return int(closing[0].sum() + np.sum(closing[1:] & ~closing[:-1]))
 
 
 def rollouts(env: gym.Env, source: str, seeds: range) -> list[dict]:
@@ -38,6 +54,7 @@ def rollouts(env: gym.Env, source: str, seeds: range) -> list[dict]:
     """
     task = get_task(env.spec.id)
     factory = expert_policy_spec(task.env_id, source).factory
+    grippers = gripper_columns(task)
     episodes = []
     for seed in seeds:
         policy = factory(seed)
@@ -45,14 +62,13 @@ def rollouts(env: gym.Env, source: str, seeds: range) -> list[dict]:
         success, columns = run_episode(env, policy, seed, task)
         path = columns[f"next.{task.end_effector_key}"]
         operator = getattr(policy, "operator", None)
-        closing = columns["action"][:, -1] > 0  # the gripper command (+1 closes)
         episodes.append(
             {
                 "success": success,
                 "length": len(path),
                 "positions": path,
                 "path": float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()),
-                "closes": int(closing[0]) + int(np.sum(closing[1:] & ~closing[:-1])),
+                "closes": closing_commands(columns["action"], grippers),
                 "seconds": time.perf_counter() - start,
                 "group": getattr(operator, "proficiency", "all"),
             }
