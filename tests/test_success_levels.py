@@ -308,3 +308,34 @@ def test_pair_intervals_reports_the_tasks_succ_k_by_default(tmp_path):
     assert {"succ_1", "succ_5", "success"} <= set(lines)
     assert "KP-C [100, 100]" in lines["succ_1"]  # every KP-C episode completes one subtask
     assert "DP-C [0, 0]" in lines["succ_5"]  # no DP-C episode completes five
+
+
+def test_pair_intervals_picks_two_runs_of_one_csv_file(tmp_path):
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "recipes" / "benchmarks" / "pair_intervals.py"
+    both = tmp_path / "results.csv"
+    save_records_csv(
+        [
+            *kitchen_records([0, 1, 1, 2], variant="DP-T"),
+            *kitchen_records([1, 2, 3, 5], variant="KP-T"),
+        ],
+        both,
+    )
+    command = [sys.executable, str(script), str(both), str(both), "--variants", "DP-T", "KP-T"]
+    picked = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert picked.returncode == 0, picked.stderr[-2000:]
+    lines = {line.split(":")[0]: line for line in picked.stdout.splitlines()}
+    assert "KP-T [100, 100]" in lines["succ_1"] and "DP-T [0, 0]" in lines["succ_5"]
+
+    spec = importlib.util.spec_from_file_location("pair_intervals", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert {r.variant for r in module.load_run(str(both), "KP-T", None)} == {"KP-T"}
+    with pytest.raises(ValueError, match="pick one with --variants"):
+        module.load_run(str(both), None, None)
+    with pytest.raises(ValueError, match="no records of variant 'BET'"):
+        module.load_run(str(both), "BET", None)

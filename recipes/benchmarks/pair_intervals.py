@@ -5,7 +5,10 @@ outputs/kp_c/KP_Can-v0/seed0/eval/results.json`` (baseline first) prints, per me
 intervals and the relative improvement of the second over the first (positive = better), from
 the recipes' per-episode records. Episodes are resampled, training seeds are not (there is one),
 so the intervals leave out training-seed variance: ``kan-policy compare --seeds 0 1 2`` is the
-paper's protocol.
+paper's protocol. A records file may also be a CSV (``results.csv``, or the per-episode files
+committed under ``recipes/results/``); one that holds several variants or tasks needs
+``--variants BASELINE CANDIDATE`` (e.g. ``DP-T KP-T``) and ``--task ID`` to pick the runs (the same
+file may then be given twice).
 """
 
 from __future__ import annotations
@@ -18,15 +21,42 @@ from kan_policy.agents.evaluation.bootstrap import (
     relative_improvement_draws,
 )
 from kan_policy.agents.evaluation.protocol import metric_spec, with_level_metrics
-from kan_policy.agents.evaluation.records import load_records_json
+from kan_policy.agents.evaluation.records import EpisodeRecord, load_records_csv, load_records_json
 
 DEFAULT_METRICS = ("success", "score", "execution_time", "curvature", "curvature_gated", "dsj")
 
 
+def load_run(path: str, variant: str | None, task: str | None) -> list[EpisodeRecord]:
+    """The records of one run in a JSON or CSV records file, picked by variant and task.
+
+    Raises:
+        ValueError: No record matches, or the file holds several runs and nothing picks one.
+    """
+    records = load_records_csv(path) if path.endswith(".csv") else load_records_json(path)
+    picked = [
+        r
+        for r in records
+        if (variant is None or r.variant == variant) and (task is None or r.task == task)
+    ]
+    runs = sorted({(r.task, r.variant, r.training_seed, r.checkpoint_id) for r in picked})
+    if not runs:
+        raise ValueError(f"{path}: no records of variant {variant!r} on task {task!r}")
+    if len(runs) > 1:
+        raise ValueError(
+            f"{path}: holds {len(runs)} runs (task, variant, seed, checkpoint) {runs}: pick "
+            "one with --variants and --task"
+        )
+    return picked
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("baseline", help="results.json of the baseline run (e.g. DP-C)")
-    parser.add_argument("candidate", help="results.json of the compared run (e.g. KP-C)")
+    parser.add_argument("baseline", help="records file of the baseline run (e.g. DP-C)")
+    parser.add_argument("candidate", help="records file of the compared run (e.g. KP-C)")
+    parser.add_argument(
+        "--variants", nargs=2, metavar=("BASELINE", "CANDIDATE"), help="variant labels to pick"
+    )
+    parser.add_argument("--task", help="task id to pick (files holding several tasks)")
     parser.add_argument(
         "--metrics",
         nargs="+",
@@ -34,7 +64,14 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    runs = [load_records_json(path) for path in (args.baseline, args.candidate)]
+    variants = args.variants or (None, None)
+    try:
+        runs = [
+            load_run(path, variant, args.task)
+            for path, variant in zip((args.baseline, args.candidate), variants, strict=True)
+        ]
+    except (OSError, ValueError) as err:
+        parser.error(str(err))
     keys = [(r[0].task, r[0].variant) for r in runs]
     if len(set(keys)) != 2 or keys[0][0] != keys[1][0]:
         parser.error(f"need two variants of one task, got {keys}")
