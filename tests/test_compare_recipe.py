@@ -199,8 +199,22 @@ def test_intermediate_snapshots_leave_out_the_final_step(compare, tmp_path):
     snapshots.mkdir()
     for name in ("step_0000004.ckpt", "step_0000008.ckpt", "step_0000010.ckpt", "last.ckpt"):
         (snapshots / name).write_bytes(b"")
-    found = compare.intermediate_snapshots(tmp_path, final_step=10)
+    found = compare.intermediate_snapshots(tmp_path, final_step=10, interval=4)
     assert [p.name for p in found] == ["step_0000004.ckpt", "step_0000008.ckpt"]
+
+
+def test_intermediate_snapshots_follow_the_plan_not_the_folder(compare, tmp_path, capsys):
+    # Trained with 5 snapshots (every 2 steps), compared with fewer: only the plan's steps.
+    snapshots = tmp_path / "snapshots"
+    snapshots.mkdir()
+    for step in (2, 4, 6, 8, 10):
+        (snapshots / f"step_{step:07d}.ckpt").write_bytes(b"")
+    assert compare.intermediate_snapshots(tmp_path, final_step=10, interval=10) == []
+    found = compare.intermediate_snapshots(tmp_path, final_step=10, interval=4)
+    assert [p.name for p in found] == ["step_0000004.ckpt", "step_0000008.ckpt"]
+    assert capsys.readouterr().out == ""
+    assert compare.intermediate_snapshots(tmp_path, final_step=10, interval=5) == []
+    assert "step(s) [5]" in capsys.readouterr().out  # trained with another spacing
 
 
 @pytest.mark.parametrize(

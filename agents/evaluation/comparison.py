@@ -231,14 +231,22 @@ def train_if_needed(cfg: DictConfig, settings: EvaluationSettings) -> list[Episo
     return load_records_json(path)
 
 
-def intermediate_snapshots(run_dir: Path, final_step: int) -> list[Path]:
-    """The run's ``step_*.ckpt`` snapshots before the final step (that one is ``last``)."""
-    found = []
-    for path in sorted((run_dir / "snapshots").glob("step_*.ckpt")):
-        step = int(path.stem.removeprefix("step_"))
-        if step < final_step:
-            found.append(path)
-    return found
+def intermediate_snapshots(run_dir: Path, final_step: int, interval: int) -> list[Path]:
+    """The run's ``step_*.ckpt`` snapshots of the plan before the final step (that one is ``last``).
+
+    Only the multiples of ``interval`` (the plan's spacing) count: a folder trained with more
+    snapshots than ``--snapshots`` asks for is evaluated at the plan's steps, not at all of them.
+    Steps of the plan that are not on disk (trained with another spacing) are reported.
+    """
+    on_disk = {
+        int(path.stem.removeprefix("step_")): path
+        for path in (run_dir / "snapshots").glob("step_*.ckpt")
+    }
+    wanted = range(interval, final_step, interval)
+    missing = [step for step in wanted if step not in on_disk]
+    if missing:
+        print(f"{run_dir}: no snapshot of step(s) {missing} on disk; evaluating the others")
+    return [on_disk[step] for step in wanted if step in on_disk]
 
 
 @dataclass
@@ -335,7 +343,9 @@ def train_and_evaluate(
         tic = time.perf_counter()
         folder = ResultsFolder(Path(cfg.run_dir) / "eval" / "snapshots")
         try:
-            for path in intermediate_snapshots(Path(cfg.run_dir), cfg.train.steps):
+            for path in intermediate_snapshots(
+                Path(cfg.run_dir), cfg.train.steps, cfg.train.eval_interval
+            ):
                 snapshot = load_snapshot(path, expected_env_id=cfg.env, device=cfg.device)
                 snapshot_records, _ = evaluate_snapshot(
                     snapshot, folder, plan.evaluation, progress=progress
