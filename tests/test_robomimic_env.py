@@ -76,7 +76,9 @@ def test_dims_and_key_order_are_diffusion_policys(env_id):
     assert names == ["object", *arm_keys]
     max_steps = DP_MAX_STEPS.get(env_id, 400)
     assert (task.max_episode_steps, task.control_dt, task.length_unit) == (max_steps, 0.05, "m")
-    assert (task.demos.expert is None) == (env_id == "KP/ToolHang-v0")
+    assert task.demos.expert is not None
+    # Tool Hang: a scripted ph expert only (no mh one)
+    assert (not task.demos.scripted) == (env_id == "KP/ToolHang-v0")
 
 
 def test_importing_the_suite_does_not_import_robosuite():
@@ -370,7 +372,7 @@ def test_transport_takes_arm_0s_action_then_arm_1s():
 
 
 def test_terminate_on_success_ends_the_episode_only_when_set(monkeypatch):
-    # No scripted Tool Hang expert reaches success here; robosuite's check is forced instead.
+    # The Tool Hang expert needs ~450 steps to succeed; robosuite's check is forced instead.
     for terminate in (True, False):
         env = gym.make("KP/ToolHang-v0", terminate_on_success=terminate)
         try:

@@ -396,6 +396,31 @@ def test_an_exported_transport_episode_replays_to_its_observations(recorded_tran
     assert deviation < REPLAY_ATOL
 
 
+#: Measured drift of a replayed expert demo's observations (seed 0): the flattened state omits
+#: MuJoCo's solver warm start, so contacts (grasps, the can in the bin) amplify tiny differences:
+#: Can 2.9e-4, Square 1.2e-5. Tool Hang's tight frame insertion amplifies them to centimetres
+#: (and its relative-quaternion observables differ from the start), yet the replay succeeds:
+#: only success is required there.
+PH_REPLAY_ATOL = {"KP/Can-v0": 1e-3, "KP/Square-v0": 1e-4, "KP/ToolHang-v0": np.inf}
+
+
+@pytest.mark.slow  # one expert episode and its replay: Can ~10 s, Square ~10 s, Tool Hang ~20 s
+@pytest.mark.parametrize("env_id", sorted(PH_REPLAY_ATOL))
+def test_an_exported_ph_demo_replays_to_success_and_imports_back(tmp_path, env_id):
+    # Lift is the default suite's case, Transport the next test's.
+    argv = ["collect", "--env", env_id, "--episodes", "1", "--workers", "1"]
+    assert cli.main([*argv, "--out", str(tmp_path / "data")]) == 0
+    demos = tmp_path / "data" / dataset_name(env_id)
+    out = export_robomimic_hdf5(demos, tmp_path / "demo.hdf5")
+    [(success, deviation)] = replay_in_raw_robosuite(out)
+    assert success and deviation < PH_REPLAY_ATOL[env_id]
+    rows, metadata = read_dataset(import_robomimic_hdf5(out, root=tmp_path / "back"))
+    original, _ = read_dataset(demos)
+    assert metadata["env_id"] == env_id
+    np.testing.assert_array_equal(rows["action"].numpy(), original["action"].numpy())
+    np.testing.assert_array_equal(rows["observation"].numpy(), original["observation"].numpy())
+
+
 @pytest.mark.slow  # a Transport episode (~370-380 steps), then its replay: 25-40 s each
 @pytest.mark.parametrize("source", ["expert", "mh"])
 def test_an_exported_transport_expert_demo_replays_to_success(tmp_path, source):

@@ -199,14 +199,15 @@ MH_SOURCE = "mh"
 MH_EPISODES = 300  # robomimic's mh datasets: 300 demonstrations per task (6 operators x 50)
 ROBOMIMIC_SOURCE = "robomimic"  # the importer's source: robomimic's own HDF5 files
 #: robosuite env name -> data source -> the task's column in the paper's Table I: robomimic's ph
-#: data is what the scripted ``expert`` imitates, its mh the ``mh`` source; Tool Hang (no expert)
-#: trains on robomimic's file, ph only. Imports of the other tasks may be ph or mh: no column.
+#: data is what the scripted ``expert`` imitates, its mh the ``mh`` source; Tool Hang (ph only: a
+#: scripted ph expert, no mh one) also trains on robomimic's own ph file. Imports of the other
+#: tasks may be ph or mh: no column.
 PAPER_COLUMNS = {
     LIFT.env_name: {EXPERT_SOURCE: "Lift (ph)", MH_SOURCE: "Lift (mh)"},
     CAN.env_name: {EXPERT_SOURCE: "Can (ph)", MH_SOURCE: "Can (mh)"},
     SQUARE.env_name: {EXPERT_SOURCE: "Square (ph)", MH_SOURCE: "Square (mh)"},
     TRANSPORT.env_name: {EXPERT_SOURCE: "Transport (ph)", MH_SOURCE: "Transport (mh)"},
-    TOOL_HANG.env_name: {ROBOMIMIC_SOURCE: "Tool hang (ph)"},
+    TOOL_HANG.env_name: {EXPERT_SOURCE: "Tool hang (ph)", ROBOMIMIC_SOURCE: "Tool hang (ph)"},
 }
 
 
@@ -275,8 +276,10 @@ LIFT_TASK = register_task(_spec(LIFT, *_experts("Lift")))
 CAN_TASK = register_task(_spec(CAN, *_experts("Can")))
 SQUARE_TASK = register_task(_spec(SQUARE, *_experts("Square")))
 TRANSPORT_TASK = register_task(_spec(TRANSPORT, *_experts("Transport", "transport_expert")))
-# No scripted expert yet: its demonstrations come from robomimic's HDF5 files.
-TOOL_HANG_TASK = register_task(_spec(TOOL_HANG, None))
+# A scripted ph expert (no mh one); robomimic's HDF5 files can still be imported.
+TOOL_HANG_TASK = register_task(
+    _spec(TOOL_HANG, "kan_policy.envs.robomimic.tool_hang_expert:ToolHangExpert")
+)
 # The same experts emit absolute target poses in an absolute-action env.
 LIFT_ABS_TASK = register_task(_spec(ABS_TASKS[LIFT.env_name], *_experts("Lift")))
 CAN_ABS_TASK = register_task(_spec(ABS_TASKS[CAN.env_name], *_experts("Can")))
