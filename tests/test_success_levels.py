@@ -310,6 +310,38 @@ def test_pair_intervals_reports_the_tasks_succ_k_by_default(tmp_path):
     assert "DP-C [0, 0]" in lines["succ_5"]  # no DP-C episode completes five
 
 
+def test_pair_intervals_compares_one_variant_on_two_tasks(tmp_path):
+    """Delta vs absolute actions: one variant, two env ids, labelled by task."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "recipes" / "benchmarks" / "pair_intervals.py"
+    files = []
+    for task, counts in (("KP/Can-v0", [0, 0, 0, 0]), ("KP/CanAbs-v0", [5, 5, 5, 5])):
+        records = [dataclasses.replace(r, task=task) for r in kitchen_records(counts)]
+        path = tmp_path / f"{task.replace('/', '_')}.json"
+        save_records_json(records, path)
+        files.append(str(path))
+    result = subprocess.run(
+        [sys.executable, str(script), *files], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = {line.split(":")[0]: line for line in result.stdout.splitlines()}
+    assert result.stdout.startswith("KP-C: KP/CanAbs-v0 vs KP/Can-v0")
+    assert "KP/Can-v0 [0, 0]" in lines["success"] and "KP/CanAbs-v0 [100, 100]" in lines["success"]
+
+    # Two variants on two tasks say nothing about either difference: refused.
+    save_records_json(kitchen_records(variant="DP-C"), tmp_path / "dp.json")
+    mixed = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "dp.json"), files[1]],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert mixed.returncode != 0 and "one variant on two tasks" in mixed.stderr
+
+
 def test_pair_intervals_picks_two_runs_of_one_csv_file(tmp_path):
     import importlib.util
     import subprocess

@@ -8,7 +8,8 @@ so the intervals leave out training-seed variance: ``kan-policy compare --seeds 
 paper's protocol. A records file may also be a CSV (``results.csv``, or the per-episode files
 committed under ``recipes/results/``); one that holds several variants or tasks needs
 ``--variants BASELINE CANDIDATE`` (e.g. ``DP-T KP-T``) and ``--task ID`` to pick the runs (the same
-file may then be given twice).
+file may then be given twice). The two runs may also be one variant on two tasks, e.g. delta vs
+absolute actions (``KP/Can-v0`` vs ``KP/CanAbs-v0``): they are then labelled by task.
 """
 
 from __future__ import annotations
@@ -73,10 +74,15 @@ def main() -> None:
     except (OSError, ValueError) as err:
         parser.error(str(err))
     keys = [(r[0].task, r[0].variant) for r in runs]
-    if len(set(keys)) != 2 or keys[0][0] != keys[1][0]:
-        parser.error(f"need two variants of one task, got {keys}")
+    same_task, same_variant = (keys[0][i] == keys[1][i] for i in (0, 1))
+    if same_task == same_variant:
+        parser.error(f"need two variants of one task or one variant on two tasks, got {keys}")
+    # What differs names the runs; what they share heads the report.
+    shared, labels = (
+        (keys[0][0], [k[1] for k in keys]) if same_task else (keys[0][1], [k[0] for k in keys])
+    )
     if args.metrics is None:
-        args.metrics = list(with_level_metrics(DEFAULT_METRICS, [keys[0][0]]))
+        args.metrics = list(with_level_metrics(DEFAULT_METRICS, sorted({k[0] for k in keys})))
     for metric in args.metrics:
         try:
             metric_spec(metric)
@@ -84,14 +90,14 @@ def main() -> None:
             parser.error(str(err))
     draws = bootstrap_distributions(runs[0] + runs[1], metrics=args.metrics, rule="last", k=1)
     base, cand = (draws[key] for key in keys)
-    print(f"{keys[0][0]}: {keys[1][1]} vs {keys[0][1]}, 95 % intervals over episodes")
+    print(f"{shared}: {labels[1]} vs {labels[0]}, 95 % intervals over episodes")
     for metric in args.metrics:
         ri = relative_improvement_draws(
             cand[metric], base[metric], higher_is_better=metric_spec(metric).higher_is_better
         )
         b, c, r = (percentile_interval(d) for d in (base[metric], cand[metric], ri))
         print(
-            f"{metric}: {keys[0][1]} [{b.low:.4g}, {b.high:.4g}]  {keys[1][1]} [{c.low:.4g}, "
+            f"{metric}: {labels[0]} [{b.low:.4g}, {b.high:.4g}]  {labels[1]} [{c.low:.4g}, "
             f"{c.high:.4g}]  RI [{r.low:+.1f}, {r.high:+.1f}] %"
         )
 
