@@ -5,7 +5,8 @@ e.g. ``outputs/dp_c/KP_ToolHang-v0/seed0``) rolls the snapshot out on the first 
 (700-step cap, ended at success) and prints per episode the step at which robosuite's
 ``_check_frame_assembled`` first holds and whether ``_check_tool_on_frame`` holds at the end:
 the runner's success alone cannot tell a policy that never lifts the frame from one that fails
-only the hang.
+only the hang. A diagnostic until Tool Hang declares these two stages in its task outcome (as
+Kitchen's ``stages_completed``), which would let the evaluation runner report them.
 """
 
 from __future__ import annotations
@@ -19,14 +20,15 @@ import torch
 
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
 from kan_policy.envs import get_task
+from kan_policy.envs.robomimic.task import TOOL_HANG
 from kan_policy.envs.task_registry import flatten_observation
 
-ENV_ID = "KP/ToolHang-v0"
+ENV_ID = TOOL_HANG.env_id
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("snapshot", help="a policy snapshot trained on KP/ToolHang-v0")
+    parser.add_argument("snapshot", help=f"a policy snapshot trained on {ENV_ID}")
     parser.add_argument("--episodes", type=int, default=10)
     args = parser.parse_args()
     if args.episodes < 1:
