@@ -352,10 +352,22 @@ def make_optimizer(
     return torch.optim.AdamW(groups, lr=lr, betas=betas, weight_decay=weight_decay, fused=fused)
 
 
-def make_warmup_cosine_schedule(
-    optimizer: torch.optim.Optimizer, *, warmup_steps: int, total_steps: int
+#: The ``optim.schedule`` settings: decay to 0 at the last step (diffusers' ``cosine``, Diffusion
+#: Policy's) or hold the peak after the warm-up (diffusers' ``constant_with_warmup``).
+COSINE, CONSTANT = "cosine", "constant"
+LR_SCHEDULES = (COSINE, CONSTANT)
+
+
+def make_lr_schedule(
+    optimizer: torch.optim.Optimizer, *, kind: str, warmup_steps: int, total_steps: int
 ) -> torch.optim.lr_scheduler.LambdaLR:
-    """Linear warm-up from 0 then cosine decay to 0 at ``total_steps`` (diffusers' ``cosine``)."""
+    """Linear warm-up from 0, then ``kind``: cosine decay to 0 at ``total_steps``, or constant.
+
+    Raises:
+        ValueError: An unknown ``kind`` or negative/zero step counts.
+    """
+    if kind not in LR_SCHEDULES:
+        raise ValueError(f"lr schedule must be one of {list(LR_SCHEDULES)}, got {kind!r}")
     if warmup_steps < 0 or total_steps < 1:
         raise ValueError(
             f"need warmup_steps >= 0 and total_steps >= 1, got {warmup_steps}, {total_steps}"
@@ -364,6 +376,8 @@ def make_warmup_cosine_schedule(
     def factor(step: int) -> float:
         if step < warmup_steps:
             return step / max(1, warmup_steps)
+        if kind == CONSTANT:
+            return 1.0
         progress = (step - warmup_steps) / max(1, total_steps - warmup_steps)
         return max(0.0, 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress))))
 
@@ -381,6 +395,7 @@ def make_offline_trainer(
     total_steps: int,
     warmup_steps: int,
     ema: EMAModel,
+    lr_schedule: str = COSINE,
     checkpoint_dir: str | Path | None,
     checkpoint_interval: int,
     snapshot_dir: str | Path | None,
@@ -404,8 +419,9 @@ def make_offline_trainer(
         sample_generator: The buffer's generator.
         loss_generator: The loss's timestep/noise generator.
         total_steps: Optimisation steps.
-        warmup_steps: Linear warm-up steps of the cosine schedule.
+        warmup_steps: Linear warm-up steps of the learning-rate schedule.
         ema: EMA of ``policy``.
+        lr_schedule: What follows the warm-up (:data:`LR_SCHEDULES`).
         checkpoint_dir: Resume checkpoints (``None``: none, e.g. on non-zero DDP ranks).
         checkpoint_interval: Steps between resume checkpoints.
         snapshot_dir: Policy snapshots for evaluation (``None``: none).
@@ -449,7 +465,9 @@ def make_offline_trainer(
     WindowBatchHook(buffer, sample_generator, device).register(trainer)
     GeneratorHook(loss_generator).register(trainer)
     lr_hook = LRSchedulerHook(
-        make_warmup_cosine_schedule(optimizer, warmup_steps=warmup_steps, total_steps=total_steps),
+        make_lr_schedule(
+            optimizer, kind=lr_schedule, warmup_steps=warmup_steps, total_steps=total_steps
+        ),
         interval="optim",
     )
     lr_hook.register(trainer)

@@ -18,6 +18,8 @@ from torchrl.record.loggers import CSVLogger
 
 from kan_policy.agents import offline_training
 from kan_policy.agents.policy_checkpoint import load_policy_snapshot
+from kan_policy.agents.training.config_schema import validate
+from kan_policy.agents.training.hydra_entry import compose_config
 from kan_policy.modules.denoiser_factory import DENOISERS
 
 pytestmark = pytest.mark.usefixtures("eager_kan", "single_thread")
@@ -80,6 +82,27 @@ def test_learning_rate_warms_up_then_follows_a_cosine():
     ]
     assert used == pytest.approx(expected, abs=1e-12)
     assert run.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_constant_schedule_holds_the_peak_after_the_warm_up():
+    optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+    schedule = offline_training.make_lr_schedule(
+        optimizer, kind=offline_training.CONSTANT, warmup_steps=2, total_steps=5
+    )
+    used = []
+    for _ in range(6):
+        used.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        schedule.step()
+    assert used == pytest.approx([0.0, 5e-4, 1e-3, 1e-3, 1e-3, 1e-3], abs=1e-12)
+
+
+def test_unknown_schedule_is_refused_by_the_trainer_and_the_config():
+    optimizer = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1e-3)
+    with pytest.raises(ValueError, match="lr schedule must be one of"):
+        offline_training.make_lr_schedule(optimizer, kind="linear", warmup_steps=0, total_steps=5)
+    with pytest.raises(ValueError, match=r"optim\.schedule must be one of"):
+        validate(compose_config("kp_c", ["optim.schedule=linear"]))
 
 
 def test_ema_hook_averages_with_diffusion_policy_decay():

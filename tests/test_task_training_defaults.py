@@ -6,7 +6,12 @@ import sys
 
 import pytest
 
-from kan_policy.agents.training.config_schema import DataConfig, PolicyConfig, task_demo_count
+from kan_policy.agents.training.config_schema import (
+    DataConfig,
+    OptimConfig,
+    PolicyConfig,
+    task_demo_count,
+)
 from kan_policy.agents.training.hydra_entry import compose_config
 from kan_policy.envs.task_registry import get_task, register_task, unregister_task
 
@@ -25,8 +30,11 @@ def test_the_user_and_the_variant_config_win_over_the_task():
     assert compose_config("kp_c", [f"env={PUSH_CUP}", "data.episodes=7"]).data.episodes == 7
     # BET's config file executes one action per chunk; Lift's 8 must not replace it.
     assert compose_config("bet", [f"env={LIFT}"]).policy.n_action_steps == 1
-    # The default task (Push-T) has none: the schema's values stay.
-    assert compose_config("kp_c").data.episodes == DataConfig.episodes
+    # The default task (Push-T) sets only its lr schedule: the schema's other values stay.
+    push_t = compose_config("kp_c")
+    assert push_t.data.episodes == DataConfig.episodes
+    assert push_t.optim.schedule == "constant" != OptimConfig.schedule
+    assert compose_config("kp_c", ["optim.schedule=cosine"]).optim.schedule == "cosine"
 
 
 def test_collect_defaults_to_the_recipes_count():

@@ -21,7 +21,12 @@ from torchrl.trainers import Trainer
 
 from kan_policy.agents.chunked_policy import ChunkedPolicy
 from kan_policy.agents.ema import EMAModel
-from kan_policy.agents.offline_training import EvaluateFn, make_offline_trainer, make_optimizer
+from kan_policy.agents.offline_training import (
+    COSINE,
+    EvaluateFn,
+    make_offline_trainer,
+    make_optimizer,
+)
 from kan_policy.agents.training.config_schema import check_batch_split
 from kan_policy.agents.window_sampler import make_window_buffer
 
@@ -37,6 +42,7 @@ class TrainingSettings:
         betas: AdamW betas.
         weight_decay: AdamW weight decay (decay groups only).
         warmup_steps: Linear warm-up steps.
+        lr_schedule: What follows the warm-up: ``cosine`` decay to 0 or ``constant``.
         clip_norm: Gradient-norm clip (``None``: none).
         ema_power: Power of the EMA warm-up (Diffusion Policy: 0.75).
         ema_max_decay: Largest EMA decay.
@@ -54,6 +60,7 @@ class TrainingSettings:
     betas: tuple[float, float] = (0.95, 0.999)
     weight_decay: float = 1e-6
     warmup_steps: int = 500
+    lr_schedule: str = COSINE
     clip_norm: float | None = 1.0
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
@@ -155,6 +162,7 @@ def assemble_offline_training(
         loss_generator=loss_generator,
         total_steps=settings.steps,
         warmup_steps=settings.warmup_steps,
+        lr_schedule=settings.lr_schedule,
         ema=ema,
         checkpoint_dir=checkpoint_dir,
         checkpoint_interval=settings.checkpoint_interval,

@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 from kan_policy.agents.action_codec import AXIS_ANGLE
 from kan_policy.agents.bet_config import BETPolicyConfig
 from kan_policy.agents.ibc_config import IBCPolicyConfig
+from kan_policy.agents.offline_training import COSINE, LR_SCHEDULES
 from kan_policy.agents.policy_config import DiffusionPolicyConfig
 from kan_policy.agents.variants import get_variant
 from kan_policy.envs.dataset_catalog import EXPERT_SOURCE, dataset_sources
@@ -113,12 +114,13 @@ class DataConfig:
 
 @dataclass
 class OptimConfig:
-    """AdamW with warm-up + cosine schedule (defaults: DP-C's)."""
+    """AdamW with a warm-up + cosine (or constant) schedule (defaults: DP-C's)."""
 
     lr: float = 1.0e-4
     betas: list[float] = field(default_factory=lambda: [0.95, 0.999])
     weight_decay: float = 1.0e-6
     warmup_steps: int = 500
+    schedule: str = COSINE  # after the warm-up: offline_training.LR_SCHEDULES
     clip_norm: float = 1.0  # 0 disables gradient clipping
 
 
@@ -288,6 +290,10 @@ def validate(cfg: Any) -> None:
     for key, value in non_negative.items():
         if value < 0:
             raise ValueError(f"{key} must be >= 0, got {value}")
+    if cfg.optim.schedule not in LR_SCHEDULES:
+        raise ValueError(
+            f"optim.schedule must be one of {list(LR_SCHEDULES)}, got {cfg.optim.schedule!r}"
+        )
     if not cfg.optim.lr > 0:
         raise ValueError(f"optim.lr must be > 0, got {cfg.optim.lr}")
     if len(cfg.optim.betas) != 2 or not all(0 <= b < 1 for b in cfg.optim.betas):

@@ -289,6 +289,7 @@ def make_training_settings(cfg: DictConfig, is_main: bool = True) -> TrainingSet
         betas=tuple(cfg.optim.betas),
         weight_decay=cfg.optim.weight_decay,
         warmup_steps=cfg.optim.warmup_steps,
+        lr_schedule=cfg.optim.schedule,
         clip_norm=cfg.optim.clip_norm or None,
         ema_power=cfg.train.ema_power,
         ema_max_decay=cfg.train.ema_max_decay,

@@ -132,6 +132,10 @@ _COMMON = {
         invert_y=True,  # image coordinates (y down), as its renders
     ),
     "paper_columns": {"I": PAPER_COLUMN, "II": PAPER_COLUMN, "III": PAPER_COLUMN},
+    # At the cpu budget (4k steps) the cosine decay anneals before the model has learned enough:
+    # KP-C with a constant lr after the warm-up scored 26 % / 0.760 on the validation seeds,
+    # the cosine 16 % / 0.708 (README, Results); other tasks keep Diffusion Policy's cosine.
+    "training_defaults": {"optim.schedule": "constant"},
 }
 
 STATE_TASK = register_task(
