@@ -132,10 +132,11 @@ _COMMON = {
         invert_y=True,  # image coordinates (y down), as its renders
     ),
     "paper_columns": {"I": PAPER_COLUMN, "II": PAPER_COLUMN, "III": PAPER_COLUMN},
-    # At the cpu budget (4k steps) the cosine decay anneals before the model has learned enough:
-    # KP-C with a constant lr after the warm-up scored 26 % / 0.760 on the validation seeds,
-    # the cosine 16 % / 0.708 (README, Results); other tasks keep Diffusion Policy's cosine.
-    "training_defaults": {"optim.schedule": "constant"},
+    # Measured at the cpu budget (KP-C, seed 0, 4k steps, validation seeds; README, Results):
+    # the cosine decay anneals before the model has learned enough (constant lr after the
+    # warm-up: 26 % / 0.760, cosine 16 % / 0.708), and predicting 8 steps instead of Diffusion
+    # Policy's 16 learns faster still (40 % / 0.856). Other tasks keep DP's values.
+    "training_defaults": {"optim.schedule": "constant", "policy.horizon": 8},
 }
 
 STATE_TASK = register_task(
