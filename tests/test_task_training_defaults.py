@@ -10,6 +10,7 @@ from kan_policy.agents.training.config_schema import (
     DataConfig,
     OptimConfig,
     PolicyConfig,
+    TrainConfig,
     task_demo_count,
 )
 from kan_policy.agents.training.hydra_entry import compose_config
@@ -30,11 +31,13 @@ def test_the_user_and_the_variant_config_win_over_the_task():
     assert compose_config("kp_c", [f"env={PUSH_CUP}", "data.episodes=7"]).data.episodes == 7
     # BET's config file executes one action per chunk; Lift's 8 must not replace it.
     assert compose_config("bet", [f"env={LIFT}"]).policy.n_action_steps == 1
-    # The default task (Push-T) sets its lr schedule and horizon: the schema's other values stay.
+    # The default task (Push-T) sets its lr schedule, horizon and batch: the schema's other
+    # values stay.
     push_t = compose_config("kp_c")
     assert push_t.data.episodes == DataConfig.episodes
     assert push_t.optim.schedule == "constant" != OptimConfig.schedule
     assert push_t.policy.horizon == 8 != PolicyConfig.horizon
+    assert push_t.train.batch_size == 512 != TrainConfig.batch_size
     assert compose_config("kp_c", ["optim.schedule=cosine"]).optim.schedule == "cosine"
 
 
