@@ -11,6 +11,7 @@ from kan_policy.agents.training.config_schema import (
     OptimConfig,
     PolicyConfig,
     TrainConfig,
+    config_file_keys,
     task_demo_count,
 )
 from kan_policy.agents.training.hydra_entry import compose_config
@@ -38,6 +39,18 @@ def test_the_user_and_the_variant_config_win_over_the_task():
     assert push_t.optim.schedule == "constant" != OptimConfig.schedule
     assert push_t.policy.horizon == 8 != PolicyConfig.horizon
     assert push_t.train.batch_size == 512 != TrainConfig.batch_size
+    # A key the variant's file sets stays, even at the schema's value (BET and IBC: batch 256).
+    assert compose_config("ibc").train.batch_size == TrainConfig.batch_size
+    assert compose_config("bet").train.batch_size == TrainConfig.batch_size
+
+
+def test_config_file_keys_are_the_dotted_keys_a_file_sets(tmp_path):
+    path = tmp_path / "variant.yaml"
+    path.write_text(
+        "defaults:\n  - offline_schema\nmodel:\n  name: kp_c\noptim:\n  betas: [0.9, 0.95]\n"
+        "train:\n  batch_size: 256\nhydra:\n  run:\n    dir: .\n"
+    )
+    assert config_file_keys(path) == {"model.name", "optim.betas", "train.batch_size"}
     assert compose_config("kp_c", ["optim.schedule=cosine"]).optim.schedule == "cosine"
 
 

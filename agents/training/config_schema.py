@@ -190,16 +190,18 @@ class OfflineConfig:
 _MISSING_KEY = object()
 
 
-def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
+def apply_task_defaults(cfg: Any, given: Iterable[str], pinned: Iterable[str] = ()) -> None:
     """Apply the task's :attr:`TaskSpec.training_defaults` to ``cfg`` in place.
 
-    A task's value replaces a key's value only while that is still the schema's default (the
-    variant's config file did not set it, e.g. BET's one executed action) and the user did not
-    give the key. An empty ``env`` becomes the default task first.
+    A task's value replaces a key's value only while that is still the schema's default, the
+    variant's config file does not set it (``pinned``, e.g. BET's one executed action or IBC's
+    batch of 256, even where that equals the schema's value) and the user did not give the key.
+    An empty ``env`` becomes the default task first.
 
     Args:
         cfg: A composed recipe config.
         given: The user's Hydra overrides (``key=value``, also ``+key=`` / ``~key``).
+        pinned: Dotted keys the variant's config file sets (:func:`config_file_keys`).
 
     Raises:
         ValueError: A task default names a key the schema does not have.
@@ -207,7 +209,7 @@ def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
     if not cfg.env:
         cfg.env = default_task_id()
     task = get_task(cfg.env)
-    given_keys = {item.partition("=")[0].lstrip("+~") for item in given}
+    given_keys = {item.partition("=")[0].lstrip("+~") for item in given} | set(pinned)
     schema = OmegaConf.structured(OfflineConfig)
     for key, value in _task_defaults(task, cfg.data.source).items():
         if OmegaConf.select(schema, key, default=_MISSING_KEY) is _MISSING_KEY:
@@ -216,6 +218,22 @@ def apply_task_defaults(cfg: Any, given: Iterable[str]) -> None:
             )
         if key not in given_keys and OmegaConf.select(cfg, key) == OmegaConf.select(schema, key):
             OmegaConf.update(cfg, key, value, merge=False)
+
+
+def config_file_keys(path: str | Path) -> set[str]:
+    """The dotted schema keys a recipe's YAML file sets (its ``defaults`` and ``hydra`` aside)."""
+    node = OmegaConf.to_container(OmegaConf.load(path))
+    keys: set[str] = set()
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict) and value:
+            for name, child in value.items():
+                walk(f"{prefix}.{name}" if prefix else str(name), child)
+        else:
+            keys.add(prefix)
+
+    walk("", {k: v for k, v in node.items() if k not in ("defaults", "hydra")})
+    return keys
 
 
 def task_demo_count(env_id: str, source: str = EXPERT_SOURCE) -> int:

@@ -17,7 +17,11 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from kan_policy.agents.training.config_schema import apply_task_defaults, register_schema
+from kan_policy.agents.training.config_schema import (
+    apply_task_defaults,
+    config_file_keys,
+    register_schema,
+)
 from kan_policy.agents.training.data_parallel import run_data_parallel
 from kan_policy.agents.training.offline_run import run
 from kan_policy.agents.variants import get_variant
@@ -30,7 +34,8 @@ def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
     """The config of ``variant`` with Hydra ``key=value`` overrides (unknown keys are errors).
 
     The variant's config file (:attr:`Variant.config`) with ``model.name`` set to ``variant``,
-    then the task's own training defaults (:func:`apply_task_defaults`).
+    then the task's own training defaults (:func:`apply_task_defaults`) for the keys that file
+    does not set.
 
     Raises:
         ValueError: ``variant`` is not in the variant table (the message lists the variants).
@@ -39,7 +44,7 @@ def compose_config(variant: str, overrides: Sequence[str] = ()) -> DictConfig:
     register_schema()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(config_name=entry.config, overrides=[f"model.name={entry.name}", *overrides])
-    apply_task_defaults(cfg, overrides)
+    apply_task_defaults(cfg, overrides, config_file_keys(CONFIG_DIR / f"{entry.config}.yaml"))
     return cfg
 
 
@@ -61,7 +66,8 @@ def hydra_main(config_name: str) -> Callable[[], None]:
 
     @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name=config_name)
     def main(cfg: DictConfig) -> None:
-        apply_task_defaults(cfg, HydraConfig.get().overrides.task)
+        pinned = config_file_keys(CONFIG_DIR / f"{config_name}.yaml")
+        apply_task_defaults(cfg, HydraConfig.get().overrides.task, pinned)
         train(cfg)
 
     return main

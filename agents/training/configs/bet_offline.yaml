@@ -26,6 +26,9 @@ optim:
 
 train:
   ema_max_decay: 0.0  # BET uses no EMA: decay 0 makes the snapshots the trained weights
+  # Set here, so a task's batch default (Push-T's 512) does not replace it: Table II (README) is
+  # measured at 256.
+  batch_size: 256
 
 hydra:
   output_subdir: null
