@@ -42,6 +42,7 @@ def test_the_user_and_the_variant_config_win_over_the_task():
     # A key the variant's file sets stays, even at the schema's value (BET and IBC: batch 256).
     assert compose_config("ibc").train.batch_size == TrainConfig.batch_size
     assert compose_config("bet").train.batch_size == TrainConfig.batch_size
+    assert compose_config("kp_c", ["optim.schedule=cosine"]).optim.schedule == "cosine"
 
 
 def test_config_file_keys_are_the_dotted_keys_a_file_sets(tmp_path):
@@ -51,7 +52,6 @@ def test_config_file_keys_are_the_dotted_keys_a_file_sets(tmp_path):
         "train:\n  batch_size: 256\nhydra:\n  run:\n    dir: .\n"
     )
     assert config_file_keys(path) == {"model.name", "optim.betas", "train.batch_size"}
-    assert compose_config("kp_c", ["optim.schedule=cosine"]).optim.schedule == "cosine"
 
 
 def test_collect_defaults_to_the_recipes_count():

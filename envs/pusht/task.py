@@ -136,8 +136,8 @@ _COMMON = {
     # the cosine decay anneals before the model has learned enough (constant lr after the
     # warm-up: 26 % / 0.760, cosine 16 % / 0.708), and predicting 8 steps instead of Diffusion
     # Policy's 16 learns faster still (40 % / 0.856), and batches of 512 windows instead of 256
-    # learn as much per window (58 % / 0.922 at 4k steps; 256 x 8k: 60 % / 0.907) at ~20 % more
-    # windows per second. Other tasks keep DP's values.
+    # learn as much per window (58 % / 0.922 at 4k steps; 256 x 8k: 60 % / 0.907) in ~10 % less
+    # training time. Other tasks keep DP's values.
     "training_defaults": {
         "optim.schedule": "constant",
         "policy.horizon": 8,
